@@ -1,0 +1,85 @@
+"""Time the paper circuit: compile, forward and gradient per qubit count and diff method.
+
+    python -m benchmarks.simulator --qubits 5 10 15 --batch 32
+
+Prints one JSON line per (qubits, diff): compile_s (forward + gradient), forward_s and grad_s
+(medians over repeats), and the machine.  The gradient is the VJP of the sum of readouts with
+respect to every per-sample input and every weight.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from qrl.quantum import DIFF_METHODS, build_circuit, compile_circuit
+
+
+def machine() -> str:
+    """A one-line description of the device and host."""
+    dev = jax.devices()[0]
+    return f"{dev.platform}:{dev.device_kind} | {platform.processor() or platform.machine()} " \
+           f"x{os.cpu_count()} | jax {jax.__version__}"
+
+
+def median_time(fn, args, repeats: int) -> float:
+    """Median wall time of fn(*args) with results blocked on."""
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def bench(n_qubits: int, diff: str, batch: int, actions: int, repeats: int, arch: str,
+          fuse: bool = True) -> dict:
+    """One row of the table."""
+    circuit = build_circuit(arch, n_qubits, actions, "Q")
+    run = compile_circuit(circuit, diff, fuse=fuse)
+    rng = np.random.default_rng(0)
+    inputs = jnp.asarray(rng.uniform(-np.pi, np.pi, (batch, circuit.n_inputs)), jnp.float32)
+    weights = jnp.asarray(rng.uniform(0, 2 * np.pi, circuit.n_weights), jnp.float32)
+    forward = jax.jit(run)
+    grad = jax.jit(jax.grad(lambda i, w: run(i, w).sum(), argnums=(0, 1)))
+    t = time.perf_counter()
+    jax.block_until_ready(forward(inputs, weights))
+    jax.block_until_ready(grad(inputs, weights))
+    compile_s = time.perf_counter() - t
+    return {
+        "qubits": n_qubits, "diff": diff, "arch": arch, "batch": batch, "readouts": actions,
+        "gates": circuit.gate_count(), "fuse": fuse,
+        "compile_s": round(compile_s, 3),
+        "forward_s": median_time(forward, (inputs, weights), repeats),
+        "grad_s": median_time(grad, (inputs, weights), repeats),
+        "machine": machine(),
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--qubits", type=int, nargs="+", default=[5, 10, 15])
+    p.add_argument("--batch", type=int, default=32)
+    p.add_argument("--actions", type=int, default=4)
+    p.add_argument("--arch", default="paper")
+    p.add_argument("--diff", nargs="+", default=["adjoint", "backprop"], choices=DIFF_METHODS)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--no-fuse", action="store_true", help="one op per gate (for comparison)")
+    args = p.parse_args(argv)
+    for n in args.qubits:
+        for diff in args.diff:
+            row = bench(n, diff, args.batch, args.actions, args.repeats, args.arch,
+                        not args.no_fuse)
+            print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,105 @@
+"""Double DQN settings: the paper's protocol by default, the released code's by `released()`.
+
+Units are written into each field's name or comment, because three clocks are in play:
+emulator frames, agent steps (one action = `frame_skip` frames = one stored transition per
+env) and updates (one gradient step every `train_freq` agent steps).
+
+What the paper leaves open follows Dopamine's DQN defaults (`dqn.gin`): train every 4 agent
+steps, target network copied every 8,000 agent steps (= 2,000 updates at `train_freq` 4),
+learning starts after 20,000 transitions are stored, evaluation epsilon 0.001.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+TargetKind = Literal["double", "dqn"]
+LossKind = Literal["mse", "huber"]
+LrScheduleKind = Literal["linear", "constant"]
+TargetUpdateKind = Literal["hard", "soft", "soft+hard"]
+EpsilonScheduleKind = Literal["multiplicative", "linear"]
+
+_CHOICES = {
+    "target": ("double", "dqn"),
+    "loss": ("mse", "huber"),
+    "lr_schedule": ("linear", "constant"),
+    "target_update": ("hard", "soft", "soft+hard"),
+    "epsilon_schedule": ("multiplicative", "linear"),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class DDQNConfig:
+    """Frozen (hashable) Double DQN settings, usable as a `jax.jit` static argument."""
+
+    gamma: float = 0.99
+    batch_size: int = 32
+    buffer_size: int = 1_000_000  # transitions (= frames for the frame buffer), per seed
+    target: TargetKind = "double"  # "double": online argmax, target evaluates; "dqn": max
+    loss: LossKind = "mse"  # "mse": (q - y)^2; "huber": delta 1
+    lr_start: float = 1e-3  # also the constant learning rate when lr_schedule="constant"
+    lr_end: float = 1e-4
+    lr_decay_frames: int = 10_000_000  # emulator frames over which lr goes linearly to lr_end
+    lr_schedule: LrScheduleKind = "linear"
+    target_update: TargetUpdateKind = "hard"  # "soft+hard": soft each update, hard every period
+    target_period: int = 2_000  # updates between hard copies (Dopamine: 8,000 agent steps)
+    tau: float = 0.001  # soft update: target <- tau * online + (1 - tau) * target
+    train_freq: int = 4  # agent steps per update
+    learning_starts: int = 20_000  # stored transitions (agent steps) before the first update
+    epsilon_schedule: EpsilonScheduleKind = "multiplicative"
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.01  # the floor (multiplicative) or the final value (linear)
+    epsilon_decay: float = 0.99  # multiplicative: epsilon *= decay after each episode
+    epsilon_duration: int = 500_000  # linear: agent steps (actions) from start to end
+    eval_epsilon: float = 0.001
+    max_grad_norm: float | None = None  # clip gradients by global norm when set
+    frame_skip: int = 4  # emulator frames per agent step
+
+    def __post_init__(self) -> None:
+        """Reject unknown choices and out-of-range numbers with one clear line."""
+        for name, allowed in _CHOICES.items():
+            value = getattr(self, name)
+            if value not in allowed:
+                raise ValueError(f"DDQNConfig.{name}={value!r}; use one of {allowed}")
+        positive = ("batch_size", "buffer_size", "lr_decay_frames", "target_period",
+                    "train_freq", "epsilon_duration", "frame_skip")
+        for name in positive:
+            if int(getattr(self, name)) <= 0:
+                raise ValueError(f"DDQNConfig.{name}={getattr(self, name)}; it must be > 0")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"DDQNConfig.gamma={self.gamma}; it must be in [0, 1]")
+        if not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"DDQNConfig.tau={self.tau}; it must be in (0, 1]")
+        if self.learning_starts < 0:
+            raise ValueError(f"DDQNConfig.learning_starts={self.learning_starts}; use >= 0")
+        if self.max_grad_norm is not None and self.max_grad_norm <= 0:
+            raise ValueError(f"DDQNConfig.max_grad_norm={self.max_grad_norm}; use > 0 or None")
+
+    @classmethod
+    def paper(cls, **overrides) -> DDQNConfig:
+        """The paper's protocol (the defaults), with optional field overrides."""
+        return cls(**overrides)
+
+    @classmethod
+    def released(cls, **overrides) -> DDQNConfig:
+        """The authors' released code: plain DQN target, lr 3e-4, linear epsilon, soft+hard."""
+        values = dict(
+            target="dqn",
+            lr_schedule="constant",
+            lr_start=3e-4,
+            lr_end=3e-4,
+            epsilon_schedule="linear",
+            epsilon_start=1.0,
+            epsilon_end=0.02,
+            epsilon_duration=500_000,
+            target_update="soft+hard",
+            tau=0.001,
+            target_period=10_000,
+        )
+        values.update(overrides)
+        return cls(**values)
+
+    def frames_per_update(self) -> int:
+        """Emulator frames per gradient update: train_freq agent steps of frame_skip frames."""
+        return self.train_freq * self.frame_skip

@@ -1,0 +1,136 @@
+"""Double DQN training state, optimizer and one pure, jit- and vmap-able gradient update."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from qrl.agents.config import DDQNConfig
+from qrl.agents.targets import double_q_target, dqn_target, td_loss
+from qrl.agents.transition_buffer import Transition
+
+QApply = Callable[[Any, jax.Array], jax.Array]
+
+
+@struct.dataclass
+class TrainState:
+    """Online and target parameters, optimizer state and the number of updates done."""
+
+    params: Any
+    target_params: Any
+    opt_state: optax.OptState
+    step: jax.Array  # int32 updates done
+
+
+def make_lr_schedule(config: DDQNConfig, frames_per_update: int | None = None) -> optax.Schedule:
+    """Learning rate per update: linear lr_start -> lr_end over lr_decay_frames, or constant."""
+    if config.lr_schedule == "constant":
+        return optax.constant_schedule(config.lr_start)
+    fpu = config.frames_per_update() if frames_per_update is None else int(frames_per_update)
+    if fpu <= 0:
+        raise ValueError(f"frames_per_update={frames_per_update}; it must be a positive int")
+    updates = max(1, round(config.lr_decay_frames / fpu))
+    return optax.linear_schedule(config.lr_start, config.lr_end, updates)
+
+
+def make_optimizer(
+    config: DDQNConfig, frames_per_update: int | None = None
+) -> optax.GradientTransformation:
+    """Adam on the config's lr schedule (frames_per_update defaults to train_freq * frame_skip).
+
+    The current learning rate is kept in `opt_state.hyperparams["learning_rate"]`.
+    """
+
+    def build(learning_rate: float) -> optax.GradientTransformation:
+        adam = optax.adam(learning_rate)
+        if config.max_grad_norm is None:
+            return adam
+        return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), adam)
+
+    schedule = make_lr_schedule(config, frames_per_update)
+    return optax.inject_hyperparams(build)(learning_rate=schedule)
+
+
+def init_train_state(params: Any, optimizer: optax.GradientTransformation) -> TrainState:
+    """A fresh state: target = online parameters, step 0."""
+    return TrainState(
+        params=params,
+        target_params=jax.tree_util.tree_map(jnp.array, params),
+        opt_state=optimizer.init(params),
+        step=jnp.zeros((), jnp.int32),
+    )
+
+
+def _current_lr(opt_state: optax.OptState) -> jax.Array:
+    """The learning rate used by the last update (NaN if the optimizer does not expose it)."""
+    hyper = getattr(opt_state, "hyperparams", None)
+    if hyper is None or "learning_rate" not in hyper:
+        return jnp.asarray(jnp.nan, jnp.float32)
+    return jnp.asarray(hyper["learning_rate"], jnp.float32)
+
+
+def _global_norm(tree: Any) -> jax.Array:
+    """Euclidean norm of all leaves of a pytree together."""
+    leaves = jax.tree_util.tree_leaves(tree)
+    return jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in leaves))
+
+
+def _update_target(config: DDQNConfig, params: Any, target: Any, step: jax.Array) -> Any:
+    """Target network after update number `step` (1-based): hard, soft, or soft plus hard."""
+    if config.target_update in ("soft", "soft+hard"):
+        target = optax.incremental_update(params, target, config.tau)
+    if config.target_update in ("hard", "soft+hard"):
+        copy = step % config.target_period == 0
+        target = jax.tree_util.tree_map(lambda p, t: jnp.where(copy, p, t), params, target)
+    return target
+
+
+def make_update(
+    q_apply: QApply, optimizer: optax.GradientTransformation, config: DDQNConfig
+) -> Callable[[TrainState, Transition], tuple[TrainState, dict[str, jax.Array]]]:
+    """A pure `update(state, batch) -> (state, metrics)`; q_apply(params, obs[B, ...]) -> q[B, A].
+
+    metrics: "loss" (mean TD loss), "q_mean" (mean Q(s, a) of the batch), "target_mean",
+    "lr" (this update's learning rate) and "grad_norm" (global norm before any clipping).
+    """
+    batched_loss = jax.vmap(lambda q, a, y: td_loss(q, a, y, config.loss))
+    double = jax.vmap(lambda on, tg, r, d: double_q_target(on, tg, r, d, config.gamma))
+    plain = jax.vmap(lambda tg, r, d: dqn_target(tg, r, d, config.gamma))
+
+    def loss_fn(params: Any, target_params: Any, batch: Transition):
+        q_next_target = q_apply(target_params, batch.next_obs)
+        if config.target == "double":
+            q_next_online = q_apply(params, batch.next_obs)
+            targets = double(q_next_online, q_next_target, batch.reward, batch.terminated)
+        else:
+            targets = plain(q_next_target, batch.reward, batch.terminated)
+        targets = jax.lax.stop_gradient(targets)
+        q = q_apply(params, batch.obs)
+        action = jnp.asarray(batch.action, jnp.int32)
+        loss = jnp.mean(batched_loss(q, action, targets))
+        q_taken = jnp.take_along_axis(q, action[:, None], axis=-1)[:, 0]
+        return loss, (jnp.mean(q_taken), jnp.mean(targets))
+
+    def update(state: TrainState, batch: Transition) -> tuple[TrainState, dict[str, jax.Array]]:
+        grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+        (loss, (q_mean, target_mean)), grads = grad_fn(state.params, state.target_params, batch)
+        updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        step = state.step + 1
+        target_params = _update_target(config, params, state.target_params, step)
+        metrics = {
+            "loss": loss,
+            "q_mean": q_mean,
+            "target_mean": target_mean,
+            "lr": _current_lr(opt_state),
+            "grad_norm": _global_norm(grads),
+        }
+        new_state = TrainState(params, target_params, opt_state, step.astype(jnp.int32))
+        return new_state, metrics
+
+    return update

@@ -1,0 +1,1 @@
+"""Neural networks: observation encoders for the hybrid model and classical Q-networks."""

@@ -1,0 +1,72 @@
+"""Compile a Circuit into a pure, jit-able `(inputs[B, n_in], weights[n_w]) -> readouts[B, R]`."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+
+from qrl.quantum.adjoint import adjoint_readouts
+from qrl.quantum.circuit import Circuit
+from qrl.quantum.parameter_shift import parameter_shift_readouts
+from qrl.quantum.simulate import Plan, expectations, layer_angles, make_plan, run_layers
+
+DIFF_METHODS = ("adjoint", "parameter_shift", "backprop")
+
+
+def _backprop_readouts(plan: Plan, dtype) -> Callable:
+    return lambda angles: expectations(plan, run_layers(plan, angles, dtype))
+
+
+def check_dtype(dtype) -> jnp.dtype:
+    """complex64 or complex128 (the latter needs JAX's x64 mode)."""
+    dtype = jnp.dtype(dtype)
+    if dtype not in (jnp.complex64, jnp.complex128):
+        raise ValueError(f"dtype must be complex64 or complex128, got {dtype}")
+    if dtype == jnp.complex128 and not jax.config.read("jax_enable_x64"):
+        raise ValueError("complex128 needs JAX's x64 mode: set JAX_ENABLE_X64=1 or call "
+                         "jax.config.update('jax_enable_x64', True) first")
+    return dtype
+
+
+def compile_circuit(circuit: Circuit, diff: str = "adjoint", dtype=jnp.complex64,
+                    fuse: bool = True) -> Callable[[jnp.ndarray, jnp.ndarray], jnp.ndarray]:
+    """A pure function of (inputs[B, n_inputs], weights[n_weights]) -> readouts[B, n_readouts].
+
+    `diff` picks the gradient: "adjoint" (default), "parameter_shift" or "backprop" (jax.grad).
+    """
+    if diff not in DIFF_METHODS:
+        raise ValueError(f"unknown diff {diff!r}; valid: {', '.join(DIFF_METHODS)}")
+    dtype = check_dtype(dtype)
+    real = jnp.zeros((), dtype).real.dtype
+    plan = make_plan(circuit, fuse)
+    core = {"adjoint": adjoint_readouts, "parameter_shift": parameter_shift_readouts,
+            "backprop": _backprop_readouts}[diff](plan, dtype)
+
+    def single(inputs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:
+        params = jnp.concatenate([inputs.astype(real), weights.astype(real)])
+        return core(layer_angles(plan, params))
+
+    batched = jax.vmap(single, in_axes=(0, None))
+
+    def run(inputs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:
+        if inputs.ndim != 2 or inputs.shape[1] != circuit.n_inputs:
+            raise ValueError(f"{circuit.name}: inputs must be [batch, {circuit.n_inputs}], "
+                             f"got {tuple(inputs.shape)}")
+        if weights.shape != (circuit.n_weights,):
+            raise ValueError(f"{circuit.name}: weights must be [{circuit.n_weights}], "
+                             f"got {tuple(weights.shape)}")
+        return batched(inputs, weights)
+
+    return run
+
+
+def final_state(circuit: Circuit, inputs, weights, dtype=jnp.complex64,
+                fuse: bool = True) -> jnp.ndarray:
+    """The flat statevector [2**n] for one sample (for checks against other simulators)."""
+    dtype = check_dtype(dtype)
+    real = jnp.zeros((), dtype).real.dtype
+    plan = make_plan(circuit, fuse)
+    params = jnp.concatenate([jnp.asarray(inputs, real), jnp.asarray(weights, real)])
+    return run_layers(plan, layer_angles(plan, params), dtype).reshape(-1)

@@ -1,0 +1,104 @@
+"""Plain statevector simulation of a Circuit, one sample at a time (vmap for batches)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from qrl.quantum.circuit import Circuit
+from qrl.quantum.fusion import FusedLayer, fuse_layer
+
+
+@dataclass(frozen=True, eq=False)
+class LayerPlan:
+    """A layer ready to simulate: its fused ops, parameter slots and scales."""
+
+    fused: FusedLayer
+    slots: np.ndarray   # [repeats, n_parametric]
+    scales: np.ndarray  # [n_parametric]
+    gate_names: tuple[str, ...]  # of the parametric gates
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """A circuit ready to simulate (a 1-qubit circuit gets an idle second qubit)."""
+
+    n_qubits: int
+    layers: tuple[LayerPlan, ...]
+    signs: np.ndarray  # [2**n, n_readouts] eigenvalues of each Z-string readout
+
+
+def readout_signs(n_qubits: int, readouts: tuple[tuple[int, ...], ...]) -> np.ndarray:
+    """The +-1 diagonal of each Z-string; qubit 0 is the most significant bit."""
+    index = np.arange(2**n_qubits)
+    cols = []
+    for qubits in readouts:
+        parity = np.zeros_like(index)
+        for q in qubits:
+            parity ^= (index >> (n_qubits - 1 - q)) & 1
+        cols.append(1 - 2 * parity)
+    return np.stack(cols, axis=1).astype(np.float32)
+
+
+def make_plan(circuit: Circuit, fuse_gates: bool = True) -> Plan:
+    """Fuse each layer's gates and gather its parameter slots."""
+    n = max(circuit.n_qubits, 2)
+    layers = tuple(
+        LayerPlan(fuse_layer(layer.gates, n, fuse_gates), layer.slot_array(),
+                  layer.scale_array(), tuple(g.name for g in layer.parametric))
+        for layer in circuit.layers
+    )
+    return Plan(n, layers, readout_signs(n, circuit.readouts))
+
+
+def layer_angles(plan: Plan, params: jnp.ndarray) -> tuple[jnp.ndarray, ...]:
+    """Each layer's gate angles [repeats, n_parametric] from the parameter vector."""
+    return tuple(params[lp.slots] * lp.scales.astype(params.dtype) for lp in plan.layers)
+
+
+def apply_matrix(psi: jnp.ndarray, u: jnp.ndarray, qubits: tuple[int, ...]) -> jnp.ndarray:
+    """Apply a 2^k x 2^k matrix to `qubits` of a state shaped (2,)*n."""
+    k = len(qubits)
+    out = jnp.tensordot(u.reshape((2,) * (2 * k)), psi,
+                        axes=(tuple(range(k, 2 * k)), qubits))
+    return jnp.moveaxis(out, tuple(range(k)), qubits)
+
+
+def zero_state(n_qubits: int, dtype) -> jnp.ndarray:
+    """|0...0> shaped (2,)*n."""
+    return jnp.zeros((2,) * n_qubits, dtype).at[(0,) * n_qubits].set(1)
+
+
+def apply_layer_once(psi: jnp.ndarray, lp: LayerPlan, angles: jnp.ndarray, dtype) -> jnp.ndarray:
+    """One repeat of a layer."""
+    mats = lp.fused.op_matrices(angles, dtype)
+    for o, qubits in enumerate(lp.fused.qubits):
+        psi = apply_matrix(psi, mats[o], qubits)
+    return psi
+
+
+def scan_repeats(step, carry, xs: jnp.ndarray, reverse: bool = False):
+    """`lax.scan` over a layer's repeats, or a plain call when there is one."""
+    if xs.shape[0] == 1:
+        carry, y = step(carry, xs[0])
+        return carry, jax.tree.map(lambda v: v[None], y)
+    return jax.lax.scan(step, carry, xs, reverse=reverse)
+
+
+def run_layers(plan: Plan, angles: tuple[jnp.ndarray, ...], dtype) -> jnp.ndarray:
+    """The final state from |0...0>, scanning over each layer's repeats."""
+    psi = zero_state(plan.n_qubits, dtype)
+    for lp, a in zip(plan.layers, angles, strict=True):
+        def step(state, ang, lp=lp):
+            return apply_layer_once(state, lp, ang, dtype), None
+        psi, _ = scan_repeats(step, psi, a)
+    return psi
+
+
+def expectations(plan: Plan, psi: jnp.ndarray) -> jnp.ndarray:
+    """<Z-string> of each readout."""
+    probs = jnp.real(psi * jnp.conj(psi)).reshape(-1)
+    return probs @ jnp.asarray(plan.signs, probs.dtype)

@@ -1,0 +1,128 @@
+"""Adjoint, parameter shift and backprop agree, for inputs and weights, under vmap."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from qrl.quantum import build_circuit, compile_circuit
+from qrl.quantum.blocks import hea_layer
+from qrl.quantum.circuit import LayerStack
+from qrl.quantum.random_circuits import random_circuit
+
+from conftest import cirq_reference
+
+
+def values(circuit, batch, seed, dtype=jnp.float32):
+    rng = np.random.default_rng(seed)
+    return (jnp.asarray(rng.uniform(-np.pi, np.pi, (batch, circuit.n_inputs)), dtype),
+            jnp.asarray(rng.uniform(0, 2 * np.pi, circuit.n_weights), dtype))
+
+
+def all_grads(circuit, inputs, weights, dtype=jnp.complex64):
+    """d(sum_k c_k readout_k)/d(inputs, weights) per method, with random cotangent c."""
+    c = jnp.asarray(np.random.default_rng(7).normal(size=circuit.n_readouts), inputs.dtype)
+    out = {}
+    for diff in ("backprop", "adjoint", "parameter_shift"):
+        run = compile_circuit(circuit, diff, dtype)
+        f = jax.jit(jax.grad(lambda i, w, run=run: (run(i, w) @ c).sum(), argnums=(0, 1)))
+        out[diff] = f(inputs, weights)
+    return out
+
+
+def assert_agree(grads, rtol):
+    ref_i, ref_w = grads["backprop"]
+    scale_i = float(jnp.abs(ref_i).max())
+    scale_w = float(jnp.abs(ref_w).max())
+    assert scale_i > 1e-3 and scale_w > 1e-3  # a gradient that could be wrong
+    for diff in ("adjoint", "parameter_shift"):
+        gi, gw = grads[diff]
+        np.testing.assert_allclose(gi, ref_i, atol=rtol * scale_i, err_msg=diff)
+        np.testing.assert_allclose(gw, ref_w, atol=rtol * scale_w, err_msg=diff)
+
+
+@pytest.mark.parametrize("arch,n,actions", [("paper", 5, 4), ("paper", 5, 6),
+                                            ("released", 5, 4), ("paper", 6, 4)])
+def test_paper_circuits_complex64(arch, n, actions):
+    circuit = build_circuit(arch, n, actions)
+    inputs, weights = values(circuit, 3, seed=n)
+    assert_agree(all_grads(circuit, inputs, weights), 1e-4)
+
+
+def test_random_circuit_complex128_and_finite_difference():
+    with jax.enable_x64(True):
+        circuit = random_circuit(4, n_gates=14, repeats=3, seed=3)
+        inputs, weights = values(circuit, 2, seed=1, dtype=jnp.float64)
+        grads = all_grads(circuit, inputs, weights, jnp.complex128)
+        assert_agree(grads, 1e-9)
+        # and an independent check: central differences of Cirq's readouts
+        c = np.random.default_rng(7).normal(size=circuit.n_readouts)
+        w = np.asarray(weights)
+        eps = 1e-6
+        for j in (0, circuit.n_weights - 1):
+            wp, wm = w.copy(), w.copy()
+            wp[j] += eps
+            wm[j] -= eps
+            fd = sum((cirq_reference(circuit, np.asarray(inputs[b]), wp)[1]
+                      - cirq_reference(circuit, np.asarray(inputs[b]), wm)[1]) @ c
+                     for b in range(2)) / (2 * eps)
+            assert np.isclose(float(grads["adjoint"][1][j]), fd, atol=1e-5)
+
+
+@settings(max_examples=8, deadline=None)
+@given(n=st.integers(1, 4), n_gates=st.integers(1, 10), repeats=st.integers(1, 3),
+       seed=st.integers(0, 10_000))
+def test_random_circuits_property(n, n_gates, repeats, seed):
+    circuit = random_circuit(n, n_gates, repeats, seed, n_readouts=2 if n > 1 else 1)
+    inputs, weights = values(circuit, 2, seed)
+    grads = all_grads(circuit, inputs, weights)
+    ref_i, ref_w = grads["backprop"]
+    for diff in ("adjoint", "parameter_shift"):
+        np.testing.assert_allclose(grads[diff][0], ref_i, atol=2e-4)
+        np.testing.assert_allclose(grads[diff][1], ref_w, atol=2e-4)
+    # readouts against Cirq too
+    _, ref = cirq_reference(circuit, np.asarray(inputs[0]), np.asarray(weights))
+    out = compile_circuit(circuit)(inputs[:1], weights)[0]
+    np.testing.assert_allclose(np.asarray(out), ref, atol=5e-5)
+
+
+def test_gradients_under_vmap_over_seeds():
+    circuit = build_circuit("paper", 4, 4)
+    inputs, _ = values(circuit, 2, seed=0)
+    weights = jax.random.uniform(jax.random.PRNGKey(1), (3, circuit.n_weights))
+    per_seed = {}
+    for diff in ("backprop", "adjoint"):
+        run = compile_circuit(circuit, diff)
+        g = jax.vmap(jax.grad(lambda w, run=run: run(inputs, w).sum()))
+        per_seed[diff] = jax.jit(g)(weights)
+    np.testing.assert_allclose(per_seed["adjoint"], per_seed["backprop"], atol=1e-4)
+    assert not np.allclose(per_seed["adjoint"][0], per_seed["adjoint"][1])
+
+
+def deep_circuit(n, depth):
+    stack = LayerStack(n)
+    stack.add("enc", [(hea_layer(range(n)), "input")])
+    stack.add("hea", [(hea_layer(range(n)), "weight")], repeats=depth)
+    return stack.build(((0,),), f"deep{depth}")
+
+
+def grad_temp_bytes(circuit, diff):
+    run = compile_circuit(circuit, diff)
+    inputs, weights = values(circuit, 8, seed=0)
+    g = jax.jit(jax.grad(lambda i, w: run(i, w).sum(), argnums=(0, 1)))
+    stats = g.lower(inputs, weights).compile().memory_analysis()
+    return stats.temp_size_in_bytes
+
+
+def test_adjoint_memory_does_not_grow_with_depth():
+    n = 10  # state of 8 samples: 8 * 1024 * 8 bytes = 64 KiB
+    state_bytes = 8 * 2**n * 8
+    shallow = grad_temp_bytes(deep_circuit(n, 4), "adjoint")
+    deep = grad_temp_bytes(deep_circuit(n, 64), "adjoint")
+    # 60 more layers add only their angles (per sample), far less than a state per layer
+    assert (deep - shallow) / 60 < state_bytes / 4
+    backprop_shallow = grad_temp_bytes(deep_circuit(n, 4), "backprop")
+    backprop_deep = grad_temp_bytes(deep_circuit(n, 64), "backprop")
+    assert (backprop_deep - backprop_shallow) / 60 > state_bytes  # the reference stores states
