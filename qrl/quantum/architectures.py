@@ -72,16 +72,24 @@ def _paper(n: int, n_actions: int, output: str, reupload: bool, identity_blocks:
     everyone = list(range(n))
     hea = hea_layer(everyone)
     encoding = stack.add("encoding", [(hea, "input")], repeats=3)[0]
-    stack.add("qcnn", [(qcnn_layer(everyone, shared_qcnn), "weight")])
+    zeros = [j for rep in stack.add("qcnn", [(qcnn_layer(everyone, shared_qcnn), "weight")])[0]
+             for j in rep]
     trainable: list[tuple[Block, str]] = [(hea, "weight")]
     if identity_blocks:
         trainable.append((dagger(hea), "weight"))
     if reupload:
         parts = [(hea, "input")] * 3 + trainable
         reuse = [[encoding[i]] * 3 for i in range(3)] + [None] * len(trainable)
-        stack.add("reupload+hea", parts, repeats=3, reuse=reuse)
+        used = stack.add("reupload+hea", parts, repeats=3, reuse=reuse)[3:]
     else:
-        stack.add("hea", trainable, repeats=3)
+        used = stack.add("hea", trainable, repeats=3)
+    ties: tuple[tuple[int, int], ...] = ()
+    if identity_blocks:
+        forward, inverse = used  # per repeat: the block's indices, then its dagger's
+        ties = tuple((dst, src) for rep_f, rep_i in zip(forward, inverse, strict=True)
+                     for src, dst in zip(rep_f, rep_i, strict=True))
+    else:
+        zeros = []
     if output == "D":
         readouts = tuple((q,) for q in everyone)
     else:
@@ -94,7 +102,7 @@ def _paper(n: int, n_actions: int, output: str, reupload: bool, identity_blocks:
         readouts = tuple((q,) for q in active)
         readouts += tuple((i, i + 1) for i in range(n_actions - len(active)))
     name = f"paper-{n}q-{output}{n_actions}"
-    return stack.build(readouts, name)
+    return stack.build(readouts, name, ties=ties, zero_weights=tuple(zeros))
 
 
 def released_widths(n: int) -> tuple[int, int]:

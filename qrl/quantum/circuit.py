@@ -78,6 +78,10 @@ class Circuit:
     n_weights: int
     readouts: tuple[tuple[int, ...], ...]
     name: str = "circuit"
+    ties: tuple[tuple[int, int], ...] = ()
+    """Identity-block initialisation: (weight j, weight i) pairs meaning "start w[j] = w[i]"."""
+    zero_weights: tuple[int, ...] = ()
+    """Weights that start at 0 under identity-block initialisation (exponents -> identity)."""
 
     @property
     def n_readouts(self) -> int:
@@ -167,7 +171,8 @@ class LayerStack:
         return [[[j for _, j in rep] for rep in part] for part in used]
 
     def build(self, readouts: tuple[tuple[int, ...], ...], name: str,
-              permutation: np.ndarray | None = None) -> Circuit:
+              permutation: np.ndarray | None = None, ties: tuple[tuple[int, int], ...] = (),
+              zero_weights: tuple[int, ...] = ()) -> Circuit:
         """The finished Circuit; `permutation[k]` rebinds circuit parameter k to column k'."""
         layers = []
         for lname, gates, slots in self._layers:
@@ -179,4 +184,4 @@ class LayerStack:
                 rows.append(tuple(idx))
             layers.append(Layer(lname, gates, tuple(rows)))
         return Circuit(self.n_qubits, tuple(layers), self.n_inputs, self.n_weights,
-                       readouts, name)
+                       readouts, name, ties, zero_weights)

@@ -1,0 +1,133 @@
+"""Train the paper's Double DQN agent on Atari: `python -m experiments.atari --variant D10Q`.
+
+Several seeds train in one process (`--seeds`), vmapped; `--dry-run` builds the model and
+prints its parameter counts as one JSON line.  Defaults are the paper's protocol (10M frames,
+5 seeds, replay 1M, batch 32, gamma 0.99, Adam 1e-3 -> 1e-4); `--protocol released` uses the
+authors' released-code values instead.  Runs shorter than 1M frames scale the replay size
+and learning start down (see README).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+from experiments._cli import guarded, positive, print_config
+from qrl.agents.config import DDQNConfig
+from qrl.models.qnetwork import ModelConfig, make_q_network
+from qrl.models.variants import parse_variant
+from qrl.train.config import EnvConfig, RunConfig
+
+ATARI_OBS = (84, 84, 4)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m experiments.atari",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--variant", default="D10Q",
+                   help="{D|C}{5|10|15}{D|Q}, classical, nature or classical-small")
+    p.add_argument("--arch", default="paper", choices=["paper", "released"])
+    p.add_argument("--game", default="breakout")
+    p.add_argument("--seeds", type=positive, default=5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames", type=positive, default=10_000_000, help="emulator frames/seed")
+    p.add_argument("--envs", type=positive, default=1, help="parallel games per seed")
+    p.add_argument("--sticky", type=float, default=0.0, help="repeat-action probability")
+    p.add_argument("--protocol", default="paper", choices=["paper", "released"],
+                   help="agent hyper-parameters: the paper's or the released code's")
+    p.add_argument("--buffer", type=positive, help="replay capacity (frames) per seed")
+    p.add_argument("--learning-starts", type=positive, help="transitions before learning")
+    p.add_argument("--diff", default="adjoint",
+                   choices=["adjoint", "parameter_shift", "backprop"])
+    p.add_argument("--symbol-order", default="circuit", choices=["circuit", "tfq_sorted"])
+    p.add_argument("--qubits", type=positive, help="override the variant's qubit count")
+    p.add_argument("--reupload", action="store_true", help="data re-uploading")
+    p.add_argument("--identity-init", action="store_true", help="identity-block init")
+    p.add_argument("--output-scaling", action="store_true", help="trainable <Z> scaling")
+    p.add_argument("--eval-every", type=int, default=0, help="frames between evaluations")
+    p.add_argument("--eval-episodes", type=positive, default=5)
+    p.add_argument("--eval-max-steps", type=positive,
+                   help="agent steps per evaluation episode (default: min(27000, run/4))")
+    p.add_argument("--checkpoint-every", type=positive, default=10_000,
+                   help="agent steps between checkpoints")
+    p.add_argument("--out", type=Path)
+    p.add_argument("--resume", type=Path, help="continue the run in this folder")
+    p.add_argument("--dry-run", action="store_true", help="build the model, print its sizes")
+    p.add_argument("--no-tensorboard", action="store_true")
+    return p
+
+
+def model_config(args: argparse.Namespace) -> ModelConfig:
+    parse_variant(args.variant)
+    return ModelConfig(variant=args.variant, arch=args.arch, qubits=args.qubits,
+                       diff=args.diff, symbol_order=args.symbol_order, reupload=args.reupload,
+                       identity_init=args.identity_init, output_scaling=args.output_scaling)
+
+
+def config_from_args(args: argparse.Namespace) -> RunConfig:
+    from qrl.envs.atari import check_game
+
+    check_game(args.game)
+    agent = DDQNConfig.released() if args.protocol == "released" else DDQNConfig.paper()
+    steps = -(-args.frames // (agent.frame_skip * args.envs))
+    buffer = args.buffer or min(agent.buffer_size, max(1_000, steps * args.envs))
+    starts = args.learning_starts or min(agent.learning_starts, max(32, steps * args.envs // 5))
+    agent = dataclasses.replace(agent, buffer_size=buffer, learning_starts=starts,
+                                lr_decay_frames=min(agent.lr_decay_frames, args.frames))
+    chunk = 1_000
+    config = RunConfig(
+        env=EnvConfig(name=args.game, backend="atari", num_envs=args.envs, sticky=args.sticky),
+        model=model_config(args), agent=agent, seeds=args.seeds, seed=args.seed,
+        total_frames=args.frames, chunk_steps=chunk,
+        checkpoint_every_chunks=max(1, args.checkpoint_every // chunk),
+        eval_every_frames=args.eval_every, eval_episodes=args.eval_episodes,
+        eval_max_steps=args.eval_max_steps or min(27_000, max(500, steps // 4)),
+        tensorboard=not args.no_tensorboard,
+    )
+    config.check()
+    return config
+
+
+def dry_run(args: argparse.Namespace) -> dict:
+    """Build the model for the game's action count and report its parameter counts."""
+    import jax
+    import jax.numpy as jnp
+
+    from qrl.envs.atari import check_game, n_actions
+
+    check_game(args.game)
+    actions = n_actions(args.game)
+    net = make_q_network(model_config(args), ATARI_OBS, actions)
+    shapes = jax.eval_shape(net.init, jax.random.PRNGKey(0), jnp.zeros((1, *ATARI_OBS),
+                                                                       jnp.uint8))
+    counts = net.param_counts(shapes)
+    return {"variant": args.variant, "arch": args.arch, "game": args.game,
+            "qubits": net.circuit.n_qubits if net.circuit else 0, "actions": actions,
+            "q_values": net.n_actions, **counts}
+
+
+def main() -> int:
+    args = parser().parse_args()
+    if args.dry_run:
+        print(json.dumps(dry_run(args)))
+        return 0
+    from qrl.train.runner import run
+
+    if args.resume:
+        out = args.resume
+        config = RunConfig.load(out)
+    else:
+        config = config_from_args(args)
+        out = args.out or Path("runs") / f"{args.variant.lower()}-{args.game}"
+    print_config(config)
+    results = run(config, out, resume=bool(args.resume))
+    print(json.dumps(results))
+    print(f"run folder: {out}  (plot: python -m experiments.plot {out})", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    guarded(main)

@@ -1,0 +1,84 @@
+"""Train a hybrid (or classical) DDQN agent on CartPole-v1, the paper's Fig. "Hybrid D5D on
+CartPole": `python -m experiments.cartpole --variant D5D --seeds 5`.
+
+The whole loop is jitted (gymnax CartPole inside `lax.scan`, vmapped over seeds);
+`--env gymnasium` runs gymnasium's CartPole on the host instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+from experiments._cli import guarded, positive, print_config
+from qrl.agents.config import DDQNConfig
+from qrl.models.qnetwork import ModelConfig
+from qrl.models.variants import parse_variant
+from qrl.train.config import EnvConfig, RunConfig
+
+# Settings that learn CartPole within 100k steps (the paper gives none for CartPole).
+CARTPOLE_AGENT = DDQNConfig(
+    gamma=0.99, batch_size=32, buffer_size=50_000, target="double", loss="mse",
+    lr_start=1e-3, lr_schedule="constant", target_update="hard", target_period=500,
+    train_freq=1, learning_starts=1_000, epsilon_schedule="linear", epsilon_start=1.0,
+    epsilon_end=0.01, epsilon_duration=10_000, eval_epsilon=0.001, frame_skip=1,
+)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m experiments.cartpole",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--variant", default="D5D", help="hybrid {D|C}<qubits>{D|Q} or mlp")
+    p.add_argument("--arch", default="paper", choices=["paper", "released"])
+    p.add_argument("--seeds", type=positive, default=5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=positive, default=100_000, help="env steps per seed")
+    p.add_argument("--envs", type=positive, default=1, help="parallel envs per seed")
+    p.add_argument("--env", default="jax", choices=["jax", "gymnasium"])
+    p.add_argument("--diff", default="adjoint",
+                   choices=["adjoint", "parameter_shift", "backprop"])
+    p.add_argument("--lr", type=float, default=CARTPOLE_AGENT.lr_start)
+    p.add_argument("--eval-every", type=positive, default=10_000, help="env steps")
+    p.add_argument("--chunk", type=positive, default=1_000, help="steps per jitted chunk")
+    p.add_argument("--out", type=Path, default=Path("runs/cartpole"))
+    p.add_argument("--resume", type=Path, help="continue the run in this folder")
+    p.add_argument("--no-tensorboard", action="store_true")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> RunConfig:
+    variant = parse_variant(args.variant)
+    if not variant.hybrid and variant.name != "mlp":
+        raise ValueError(f"CartPole takes hybrid variants or 'mlp', not {variant.name!r}")
+    agent = dataclasses.replace(CARTPOLE_AGENT, lr_start=args.lr)
+    config = RunConfig(
+        env=EnvConfig(name="CartPole-v1", backend=args.env, num_envs=args.envs),
+        model=ModelConfig(variant=args.variant, arch=args.arch, diff=args.diff),
+        agent=agent, seeds=args.seeds, seed=args.seed, total_frames=args.steps,
+        chunk_steps=args.chunk, eval_every_frames=args.eval_every, eval_episodes=10,
+        eval_max_steps=500, checkpoint_every_chunks=10, tensorboard=not args.no_tensorboard,
+    )
+    config.check()
+    return config
+
+
+def main() -> int:
+    args = parser().parse_args()
+    from qrl.train.runner import run
+
+    if args.resume:
+        out = args.resume
+        config = RunConfig.load(out)
+    else:
+        out = args.out
+        config = config_from_args(args)
+    print_config(config)
+    results = run(config, out, resume=bool(args.resume))
+    print(json.dumps(results))
+    return 0
+
+
+if __name__ == "__main__":
+    guarded(main)

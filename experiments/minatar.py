@@ -1,0 +1,74 @@
+"""Train a hybrid agent on MinAtar Breakout (10x10x4), fully jitted, so the Conv encoder +
+circuit path can be seen learning in minutes: `python -m experiments.minatar --variant C5Q`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+from experiments._cli import guarded, positive, print_config
+from qrl.agents.config import DDQNConfig
+from qrl.models.qnetwork import ModelConfig
+from qrl.models.variants import parse_variant
+from qrl.train.config import EnvConfig, RunConfig
+
+# MinAtar DQN settings (Young & Tian 2019), shortened for a CPU.
+MINATAR_AGENT = DDQNConfig(
+    gamma=0.99, batch_size=32, buffer_size=100_000, target="double", loss="huber",
+    lr_start=1e-3, lr_schedule="constant", target_update="hard", target_period=1_000,
+    train_freq=1, learning_starts=2_000, epsilon_schedule="linear", epsilon_start=1.0,
+    epsilon_end=0.05, epsilon_duration=50_000, eval_epsilon=0.001, frame_skip=1,
+)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m experiments.minatar",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--variant", default="C5Q", help="hybrid {D|C}<qubits>{D|Q}, or minatar")
+    p.add_argument("--arch", default="paper", choices=["paper", "released"])
+    p.add_argument("--seeds", type=positive, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=positive, default=100_000, help="env steps per seed")
+    p.add_argument("--envs", type=positive, default=1)
+    p.add_argument("--lr", type=float, default=MINATAR_AGENT.lr_start)
+    p.add_argument("--output-scaling", action="store_true")
+    p.add_argument("--eval-every", type=positive, default=10_000)
+    p.add_argument("--chunk", type=positive, default=1_000)
+    p.add_argument("--out", type=Path, default=Path("runs/minatar"))
+    p.add_argument("--resume", type=Path)
+    p.add_argument("--no-tensorboard", action="store_true")
+    return p
+
+
+def main() -> int:
+    args = parser().parse_args()
+    from qrl.train.runner import run
+
+    if args.resume:
+        config = RunConfig.load(args.resume)
+        out = args.resume
+    else:
+        variant = parse_variant(args.variant)
+        if not variant.hybrid and variant.name not in ("minatar", "classical-small"):
+            raise ValueError(f"MinAtar takes hybrid variants, minatar or classical-small, "
+                             f"not {variant.name!r}")
+        config = RunConfig(
+            env=EnvConfig(name="Breakout-MinAtar", backend="jax", num_envs=args.envs),
+            model=ModelConfig(variant=args.variant, arch=args.arch,
+                              output_scaling=args.output_scaling),
+            agent=dataclasses.replace(MINATAR_AGENT, lr_start=args.lr), seeds=args.seeds,
+            seed=args.seed, total_frames=args.steps, chunk_steps=args.chunk,
+            eval_every_frames=args.eval_every, eval_episodes=10, eval_max_steps=1_000,
+            tensorboard=not args.no_tensorboard)
+        config.check()
+        out = args.out
+    print_config(config)
+    print(json.dumps(run(config, out, resume=bool(args.resume))))
+    return 0
+
+
+if __name__ == "__main__":
+    guarded(main)

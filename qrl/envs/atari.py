@@ -1,0 +1,341 @@
+"""Atari games through ale-py's native vector env with the DeepMind preprocessing.
+
+`make_atari` wraps `ale_py.AtariVectorEnv`, which does in C++ what the DeepMind DQN papers
+do: up to 30 no-op starts, frame skip 4 with a max over the last two frames, 84x84 grey,
+a stack of the last 4 frames, FIRE on reset where the game has it, the minimal action set,
+and a limit of 108,000 frames (27,000 agent steps) per game. Sticky actions
+(`repeat_action_probability`, Machado et al. 2018 use 0.25) are an option, off by default.
+
+Observations come back channels last, `[E, 84, 84, 4]` uint8, the newest frame last.
+Rewards are clipped to [-1, 1] by this wrapper when `clip_reward=True` (the emulator itself
+always returns raw scores, so the episode returns in `info` stay unclipped).
+
+Autoreset ("next-step", gymnasium 1.x): when a game ends at step t (terminated or
+truncated), the observation of step t is the true last frame; the next call to `step`
+ignores its actions, resets those games and returns the first observation of the new game
+with reward 0 and terminated = truncated = False. `info` marks every step with
+- `first[e]`: the returned observation starts a game (an autoreset step);
+- `valid[e]`: (obs_t, a_t) -> obs_{t+1} was a real transition (`valid == ~first`); a
+  replay buffer must not store the transition of an autoreset step.
+After `reset()` every environment is at a first observation.
+
+Episodic life (`episodic_life=True`, the Nature DQN convention): a lost life is reported as
+`terminated` (so the agent does not bootstrap through it) but the game goes on with no
+reset; ale-py's own `episodic_life` flag would restart the whole game on each lost life,
+so this wrapper uses its `life_loss_info` signal instead. `info["episode_done"]` and the
+returns always refer to whole games.
+
+Emulator state save/restore: ale-py 0.12's vector interface exposes no cloneState /
+restoreState (only reset/send/recv), so these envs cannot be checkpointed; a resumed run
+must re-seed them and start new games.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Mapping
+from functools import cache
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+OBS_SHAPE: tuple[int, int, int] = (84, 84, 4)
+_SUFFIX = re.compile(r"(noframeskip|deterministic)?(-v\d+)?$")
+
+
+def _all_rom_ids() -> list[str]:
+    """Every ROM id that ale-py knows (installed or not)."""
+    from ale_py import roms
+
+    return sorted(roms.get_all_rom_ids())
+
+
+def _compact(name: str) -> str:
+    """Lower-case a game name and drop gym prefixes/suffixes, underscores and dashes."""
+    s = name.strip().lower()
+    s = s.removeprefix("ale/")
+    s = _SUFFIX.sub("", s)
+    return re.sub(r"[\s_\-]", "", s)
+
+
+def _build_games() -> Mapping[str, str]:
+    """Map the lower-case names a user may give (`ms_pacman`, `mspacman`) to ROM ids."""
+    games: dict[str, str] = {}
+    for rom in _all_rom_ids():
+        games[rom] = rom
+        games.setdefault(rom.replace("_", ""), rom)
+    return MappingProxyType(games)
+
+
+ATARI_GAMES: Mapping[str, str] = _build_games()
+"""Lower-case game names (ROM ids and the same without underscores) -> ale-py ROM ids."""
+
+
+class RomNotInstalledError(ValueError):
+    """A known Atari game whose ROM file is missing."""
+
+
+def _roms_dir() -> Path:
+    """The folder ale-py loads ROMs from (`ALE_ROMS_DIR` or the package's own)."""
+    if env_dir := os.environ.get("ALE_ROMS_DIR"):
+        return Path(env_dir)
+    from ale_py import roms
+
+    return Path(roms.__file__).parent
+
+
+def rom_id(game: str) -> str:
+    """The ale-py ROM id of a game name such as 'pong', 'Breakout' or 'ALE/MsPacman-v5'."""
+    if not isinstance(game, str):
+        raise ValueError(f"game must be a string such as 'pong', got {game!r}")
+    rom = ATARI_GAMES.get(_compact(game))
+    if rom is not None:
+        return rom
+    raise ValueError(f"unknown Atari game {game!r}; valid names: {', '.join(_all_rom_ids())}")
+
+
+def installed_games() -> list[str]:
+    """ROM ids whose ROM file is present, sorted."""
+    folder = _roms_dir()
+    return [rom for rom in _all_rom_ids() if (folder / f"{rom}.bin").is_file()]
+
+
+def check_game(game: str) -> str:
+    """Return the ROM id of `game`; ValueError if unknown, RomNotInstalledError if missing."""
+    rom = rom_id(game)
+    path = _roms_dir() / f"{rom}.bin"
+    if not path.is_file():
+        raise RomNotInstalledError(
+            f"the ROM for {game!r} ({rom}.bin) is not installed: reinstall ale-py>=0.9 "
+            f"(it ships the ROMs) or set ALE_ROMS_DIR to a folder that holds {rom}.bin"
+        )
+    return rom
+
+
+def _rom_path(rom: str) -> Path:
+    """Path of an installed ROM, with ale-py's checksum test turned into one clear line."""
+    from ale_py import roms
+
+    try:
+        path = roms.get_rom_path(rom)
+    except OSError as err:
+        first = str(err).splitlines()[0]
+        raise RomNotInstalledError(
+            f"the ROM {rom}.bin is not usable ({first}); reinstall ale-py"
+        ) from None
+    if path is None:
+        raise RomNotInstalledError(f"ale-py does not support the ROM {rom!r}; reinstall ale-py")
+    return Path(path)
+
+
+@cache
+def _n_actions_rom(rom: str, full_action_space: bool) -> int:
+    """Size of a ROM's minimal (or full) action set."""
+    import ale_py
+
+    ale_py.ALEInterface.setLoggerMode(ale_py.LoggerMode.Error)
+    ale = ale_py.ALEInterface()
+    ale.loadROM(str(_rom_path(rom)))
+    actions = ale.getLegalActionSet() if full_action_space else ale.getMinimalActionSet()
+    return len(actions)
+
+
+def n_actions(game: str, full_action_space: bool = False) -> int:
+    """Number of actions of `game` (minimal action set unless `full_action_space`)."""
+    return _n_actions_rom(check_game(game), bool(full_action_space))
+
+
+def env_seeds(seed: int, num_envs: int) -> np.ndarray:
+    """Distinct per-environment emulator seeds in [0, 2^31) derived from one run seed."""
+    state = np.random.SeedSequence(int(seed)).generate_state(num_envs, dtype=np.uint32)
+    return (state & np.uint32(0x7FFFFFFF)).astype(np.int64)
+
+
+class EpisodeTracker:
+    """Host-side running returns/lengths of E environments with next-step autoreset."""
+
+    def __init__(self, num_envs: int) -> None:
+        """Start with every environment at the first observation of an episode."""
+        self.returns = np.zeros(num_envs, np.float64)
+        self.lengths = np.zeros(num_envs, np.int64)
+        self.pending_reset = np.zeros(num_envs, bool)
+
+    def reset(self) -> None:
+        """Forget running episodes (after a full reset)."""
+        self.returns[:] = 0.0
+        self.lengths[:] = 0
+        self.pending_reset[:] = False
+
+    def update(
+        self, reward: np.ndarray, episode_done: np.ndarray, first: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """Add one step's raw rewards; return first/valid flags and finished-episode stats."""
+        self.returns = np.where(first, 0.0, self.returns + reward)
+        self.lengths = np.where(first, 0, self.lengths + 1)
+        done = np.asarray(episode_done, bool) & ~first
+        out = {
+            "first": first.copy(),
+            "valid": ~first,
+            "episode_done": done,
+            "episode_return": np.where(done, self.returns, 0.0).astype(np.float32),
+            "episode_length": np.where(done, self.lengths, 0).astype(np.int32),
+        }
+        self.pending_reset = done.copy()
+        return out
+
+
+def check_actions(actions: Any, num_envs: int, n: int) -> np.ndarray:
+    """Validate a batch of discrete actions and return it as int32."""
+    a = np.asarray(actions)
+    if a.shape != (num_envs,) or not np.issubdtype(a.dtype, np.integer):
+        raise ValueError(
+            f"actions must be an integer array of shape ({num_envs},), "
+            f"got dtype {a.dtype} shape {a.shape}"
+        )
+    if a.size and (a.min() < 0 or a.max() >= n):
+        raise ValueError(f"actions must lie in [0, {n}), got values in [{a.min()}, {a.max()}]")
+    return a.astype(np.int32)
+
+
+class AtariVecEnv:
+    """E Atari games with DeepMind preprocessing; numpy in, numpy out (see module doc)."""
+
+    def __init__(
+        self,
+        game: str,
+        num_envs: int,
+        seed: int = 0,
+        sticky: float = 0.0,
+        clip_reward: bool = True,
+        episodic_life: bool = False,
+        noop_max: int = 30,
+        frame_skip: int = 4,
+        max_episode_frames: int = 108_000,
+        use_fire_reset: bool = True,
+        full_action_space: bool = False,
+        num_threads: int = 0,
+    ) -> None:
+        """Build the vector env; call `reset()` before the first `step`."""
+        if not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if not 0.0 <= float(sticky) <= 1.0:
+            raise ValueError(f"sticky (repeat-action probability) must be in [0, 1], got {sticky}")
+        if frame_skip < 1 or noop_max < 0 or max_episode_frames < 1 or num_threads < 0:
+            raise ValueError(
+                "frame_skip and max_episode_frames must be >= 1, noop_max and num_threads >= 0"
+            )
+        from ale_py.vector_env import AtariVectorEnv
+
+        self.game = game
+        self.rom = check_game(game)
+        _rom_path(self.rom)
+        self.num_envs = int(num_envs)
+        self.seed = int(seed)
+        self.clip_reward = bool(clip_reward)
+        self.episodic_life = bool(episodic_life)
+        self.observation_shape = OBS_SHAPE
+        self._env = AtariVectorEnv(
+            self.rom,
+            self.num_envs,
+            num_threads=int(num_threads),
+            max_num_frames_per_episode=int(max_episode_frames),
+            repeat_action_probability=float(sticky),
+            full_action_space=bool(full_action_space),
+            img_height=OBS_SHAPE[0],
+            img_width=OBS_SHAPE[1],
+            grayscale=True,
+            stack_num=OBS_SHAPE[2],
+            frameskip=int(frame_skip),
+            maxpool=True,
+            noop_max=int(noop_max),
+            episodic_life=False,
+            life_loss_info=self.episodic_life,
+            reward_clipping=False,
+            use_fire_reset=bool(use_fire_reset),
+        )
+        self.n_actions = int(self._env.single_action_space.n)
+        self._tracker = EpisodeTracker(self.num_envs)
+        self._lives = np.zeros(self.num_envs, np.int64)
+        self._frames = np.zeros(self.num_envs, np.int64)
+        self._was_reset = False
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """New games everywhere, seeded by `seed` (first call: the constructor's seed)."""
+        seeds = env_seeds(self.seed if seed is None else seed, self.num_envs)
+        if self._was_reset and seed is None:
+            seeds = np.full(self.num_envs, -1, np.int64)  # continue the emulators' RNG
+        obs, info = self._env.reset(seed=seeds)
+        self._tracker.reset()
+        self._lives = np.asarray(info["lives"], np.int64)
+        self._frames = np.asarray(info["episode_frame_number"], np.int64)
+        self._was_reset = True
+        return _channels_last(obs)
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """Act in every env; returns (obs, reward, terminated, truncated, info) arrays."""
+        if not self._was_reset:
+            raise ValueError("call reset() before step()")
+        a = check_actions(actions, self.num_envs, self.n_actions)
+        obs, raw, terminated, truncated, ale_info = self._env.step(a)
+        raw = np.asarray(raw, np.float32)
+        terminated = np.asarray(terminated, bool)
+        truncated = np.asarray(truncated, bool)
+        lives = np.asarray(ale_info["lives"], np.int64)
+        frames = np.asarray(ale_info["episode_frame_number"], np.int64)
+        first = self._tracker.pending_reset | (frames < self._frames)
+        if self.episodic_life:
+            game_over = truncated | (terminated & ((lives == 0) | (lives >= self._lives)))
+        else:
+            game_over = terminated | truncated
+        info = self._tracker.update(raw, game_over, first)
+        self._lives, self._frames = lives, frames
+        reward = np.clip(raw, -1.0, 1.0) if self.clip_reward else raw
+        info.update(
+            raw_reward=raw,
+            lives=lives.astype(np.int32),
+            episode_frame_number=frames.astype(np.int32),
+        )
+        return _channels_last(obs), reward.astype(np.float32), terminated, truncated, info
+
+    def close(self) -> None:
+        """Release the emulators."""
+        self._env.close()
+
+    def __enter__(self) -> AtariVecEnv:
+        """Use as a context manager that closes the env."""
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        """Close on leaving the `with` block."""
+        self.close()
+
+
+def _channels_last(obs: np.ndarray) -> np.ndarray:
+    """[E, 4, 84, 84] -> a fresh contiguous [E, 84, 84, 4] uint8 array."""
+    return np.ascontiguousarray(np.moveaxis(obs, 1, -1), dtype=np.uint8)
+
+
+def make_atari(
+    game: str,
+    num_envs: int,
+    seed: int = 0,
+    sticky: float = 0.0,
+    clip_reward: bool = True,
+    episodic_life: bool = False,
+    **kwargs: Any,
+) -> AtariVecEnv:
+    """E preprocessed Atari games; kwargs: noop_max, frame_skip, max_episode_frames, ..."""
+    return AtariVecEnv(
+        game,
+        num_envs,
+        seed=seed,
+        sticky=sticky,
+        clip_reward=clip_reward,
+        episodic_life=episodic_life,
+        **kwargs,
+    )

@@ -1,0 +1,89 @@
+"""One factory for every Q-network: hybrid variants and classical baselines, one interface."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from qrl.models.classical import make_classical, param_count
+from qrl.models.encoders import make_encoder
+from qrl.models.hybrid import HybridQNetwork
+from qrl.models.variants import Variant, parse_variant
+from qrl.quantum import build_circuit, compile_circuit
+from qrl.quantum.circuit import Circuit
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Everything that defines a Q-network (part of a run's config)."""
+
+    variant: str = "D5Q"
+    arch: str = "paper"               # "paper" | "released" (SPEC section 3)
+    qubits: int | None = None         # overrides the variant name's qubit count
+    diff: str = "adjoint"             # "adjoint" | "parameter_shift" | "backprop"
+    symbol_order: str = "circuit"     # "circuit" | "tfq_sorted" (released only)
+    reupload: bool = False            # data re-uploading before each trainable layer
+    identity_init: bool = False       # identity-block initialisation (Grant et al. 2019)
+    output_scaling: bool = False      # trainable scale on <Z> readouts (Skolik et al. 2021)
+    shared_qcnn: bool = True          # one set of 15 exponents per QCNN layer
+    precision: str = "complex64"      # "complex64" | "complex128"
+
+
+@dataclass(frozen=True, eq=False)
+class QNetwork:
+    """A built Q-network: `init(key, obs)` and `apply(params, obs) -> q[..., n_actions]`."""
+
+    module: nn.Module
+    variant: Variant
+    n_actions: int      # Q-values = the actions the agent chooses among
+    env_actions: int    # the environment's action count
+    circuit: Circuit | None
+
+    def init(self, key: jax.Array, example_obs: jax.Array) -> Any:
+        return self.module.init(key, example_obs)
+
+    def apply(self, params: Any, obs: jax.Array) -> jax.Array:
+        return self.module.apply(params, obs)
+
+    def param_counts(self, params: Any) -> dict[str, int]:
+        """encoder, circuit, head and total parameter counts."""
+        tree = params["params"]
+        total = param_count(tree)
+        if self.circuit is None:
+            dense = [k for k in tree if k.startswith("Dense")]
+            head = param_count(tree[dense[-1]]) if dense else 0
+            return {"encoder_params": total - head, "circuit_params": 0,
+                    "head_params": head, "total_params": total}
+        circuit = param_count(tree["circuit_weights"]) + param_count(tree.get("output_scale", {}))
+        head = param_count(tree.get("head", {}))
+        return {"encoder_params": param_count(tree["encoder"]), "circuit_params": circuit,
+                "head_params": head, "total_params": total}
+
+
+def make_q_network(config: ModelConfig, obs_shape: Sequence[int], n_actions: int) -> QNetwork:
+    """Build the Q-network named by `config.variant` for an observation shape and action count."""
+    variant = parse_variant(config.variant)
+    obs_shape = tuple(int(s) for s in obs_shape)
+    if not variant.hybrid:
+        module = make_classical(variant.name, obs_shape, n_actions)
+        return QNetwork(module, variant, n_actions, n_actions, None)
+    qubits = config.qubits or variant.qubits
+    circuit_output = "D" if variant.output == "D" else "Q"
+    circuit = build_circuit(config.arch, qubits, n_actions, circuit_output,
+                            symbol_order=config.symbol_order, reupload=config.reupload,
+                            identity_blocks=config.identity_init, shared_qcnn=config.shared_qcnn)
+    dtype = {"complex64": jnp.complex64, "complex128": jnp.complex128}.get(config.precision)
+    if dtype is None:
+        raise ValueError(f"unknown precision {config.precision!r}; valid: complex64, complex128")
+    circuit_fn = compile_circuit(circuit, config.diff, dtype)
+    kind = "vector" if len(obs_shape) == 1 else variant.encoder
+    encoder = make_encoder(kind, config.arch, obs_shape, circuit.n_inputs)
+    q_values = n_actions if variant.output == "D" else circuit.n_readouts
+    module = HybridQNetwork(encoder, circuit, circuit_fn, q_values, len(obs_shape),
+                            variant.output, config.identity_init, config.output_scaling)
+    return QNetwork(module, variant, q_values, n_actions, circuit)

@@ -1,0 +1,43 @@
+"""Variant names: `{D|C}{qubits}{D|Q}` hybrids (the paper's Table 1) and classical networks."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from qrl.models.classical import NETWORKS
+
+PAPER_VARIANTS = tuple(f"{e}{n}{o}" for e in "DC" for n in (5, 10, 15) for o in "DQ")
+CLASSICAL_VARIANTS = NETWORKS
+_PATTERN = re.compile(r"^([DC])(\d+)([DQ])$")
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A parsed variant: hybrid (encoder, qubits, output) or a classical network name."""
+
+    name: str
+    encoder: str | None = None  # "dense" | "conv"
+    qubits: int = 0
+    output: str | None = None   # "D" (dense head) | "Q" (quantum readouts)
+
+    @property
+    def hybrid(self) -> bool:
+        return self.encoder is not None
+
+
+def valid_names() -> str:
+    """The names a user may give, for error messages."""
+    return (f"{', '.join(PAPER_VARIANTS)} (any {{D|C}}<4..16>{{D|Q}}), "
+            f"or {', '.join(CLASSICAL_VARIANTS)}")
+
+
+def parse_variant(name: str) -> Variant:
+    """`D10Q` -> dense encoder, 10 qubits, quantum output; classical names pass through."""
+    if name in CLASSICAL_VARIANTS:
+        return Variant(name)
+    match = _PATTERN.match(name)
+    if not match:
+        raise ValueError(f"unknown variant {name!r}; valid: {valid_names()}")
+    enc, qubits, out = match.groups()
+    return Variant(name, "dense" if enc == "D" else "conv", int(qubits), out)

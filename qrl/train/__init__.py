@@ -1,0 +1,1 @@
+"""Training: run configs, the jitted and host-driven loops, checkpoints, metrics."""

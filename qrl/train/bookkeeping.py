@@ -1,0 +1,131 @@
+"""Host-side bookkeeping shared by the training loops: logs, returns, checkpoints, results."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qrl.train.checkpoint import Checkpoints
+from qrl.train.config import RunConfig
+from qrl.train.control import Diverged, progress
+from qrl.train.logger import RunLogger
+
+SOLVED_WINDOW = 100
+
+
+class RunBook:
+    """Everything a run writes besides its device state: metrics, progress, results."""
+
+    def __init__(self, config: RunConfig, out: Path, meta: dict[str, Any] | None = None) -> None:
+        self.config = config
+        self.out = Path(out)
+        self.meta = dict(meta or {})
+        offsets = self.meta.get("offsets")
+        self.logger = RunLogger(self.out, config.seeds, config.tensorboard, offsets)
+        self.checkpoints = Checkpoints(self.out / "checkpoints")
+        self.returns = [deque(maxlen=SOLVED_WINDOW) for _ in range(config.seeds)]
+        self.solved_at: list[int | None] = list(self.meta.get("solved_at",
+                                                              [None] * config.seeds))
+        self.episodes = list(self.meta.get("episodes", [0] * config.seeds))
+        self.evals: list[list[float]] = [[] for _ in range(config.seeds)]
+        if offsets is not None:
+            self._reload_returns()
+        self.frames = int(self.meta.get("frames", 0))
+        self.wall_before = float(self.meta.get("wall_s", 0.0))
+        self.started = time.time()
+        self._fps_mark = (time.time(), self.frames)
+        self.fps = 0.0
+        self.bar = progress(config.total_frames, min(self.frames, config.total_frames),
+                            f"{config.variant} {config.env.name}")
+
+    def _reload_returns(self) -> None:
+        for k in range(self.config.seeds):
+            path = self.out / "metrics" / f"seed{k}.jsonl"
+            for line in path.read_text().splitlines():
+                rec = json.loads(line)
+                if rec.get("kind") == "train" and rec.get("episode_return") is not None:
+                    self.returns[k].append(rec["episode_return"])
+                elif rec.get("kind") == "eval":
+                    self.evals[k].append(rec["episode_return"])
+
+    def episode(self, seed: int, frames: int, episode_return: float, length: int,
+                extra: dict[str, Any]) -> None:
+        """Log one finished training episode."""
+        self.returns[seed].append(float(episode_return))
+        self.episodes[seed] += 1
+        record = {"kind": "train", "frames": frames, "episode": self.episodes[seed],
+                  "episode_return": float(episode_return), "episode_length": int(length),
+                  **extra}
+        self.logger.log(seed, record)
+        window = self.returns[seed]
+        if (self.solved_at[seed] is None and self.config.env.name.lower().startswith("cartpole")
+                and len(window) == SOLVED_WINDOW and np.mean(window) >= 195.0):
+            self.solved_at[seed] = frames
+
+    def evaluation(self, frames: int, returns: np.ndarray) -> None:
+        """Log one evaluation per seed (mean return over its episodes)."""
+        for k in range(self.config.seeds):
+            value = float(np.mean(returns[k]))
+            self.evals[k].append(value)
+            self.logger.log(k, {"kind": "eval", "frames": frames, "episode_return": value,
+                                "episodes": int(np.size(returns[k]))})
+
+    def advance(self, frames: int) -> None:
+        """Move the progress bar to `frames` (per seed) and refresh its postfix."""
+        now = time.time()
+        t0, f0 = self._fps_mark
+        if now - t0 > 0:
+            self.fps = (frames - f0) * self.config.seeds / (now - t0)
+        self._fps_mark = (now, frames)
+        self.bar.update(max(0, min(frames, self.config.total_frames) - self.bar.n))
+        recent = ["-" if not r else f"{np.mean(list(r)[-10:]):.1f}" for r in self.returns]
+        self.bar.set_postfix_str(f"fps={self.fps:.0f} return={'/'.join(recent)}", refresh=False)
+        self.frames = frames
+
+    @staticmethod
+    def check_finite(loss: np.ndarray, updated: np.ndarray, frames: int) -> None:
+        """Raise Diverged when a real update of any seed gave a NaN or infinite TD loss."""
+        bad = np.asarray(updated, bool) & ~np.isfinite(np.asarray(loss, np.float64))
+        seeds = [k for k in range(bad.shape[0]) if bad[k].any()]
+        if seeds:
+            raise Diverged(f"the TD loss became NaN/inf for seed(s) {seeds} by frame {frames}")
+
+    def wall_s(self) -> float:
+        return self.wall_before + time.time() - self.started
+
+    def save(self, step: int, state: Any, extra_meta: dict[str, Any]) -> None:
+        """Checkpoint the device state with the host counters."""
+        meta = {"frames": self.frames, "wall_s": self.wall_s(), "offsets": self.logger.offsets(),
+                "episodes": self.episodes, "solved_at": self.solved_at, **extra_meta}
+        self.checkpoints.save(step, state, meta)
+
+    def finish(self, final_eval: np.ndarray | None) -> dict[str, Any]:
+        """Write results.json and return it."""
+        results = {
+            "finished": True,
+            "variant": self.config.variant,
+            "env": self.config.env.name,
+            "seeds": self.config.seeds,
+            "frames": self.frames,
+            "wall_s": round(self.wall_s(), 2),
+            "final_eval_return": None if final_eval is None
+            else [float(np.mean(r)) for r in final_eval],
+            "mean_last100_return": [float(np.mean(r)) if r else None for r in self.returns],
+            "episodes": self.episodes,
+        }
+        if self.config.env.name.lower().startswith("cartpole"):
+            results["solved_at_frames"] = self.solved_at
+            results["seeds_solved"] = sum(s is not None for s in self.solved_at)
+        (self.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+        return results
+
+    def close(self) -> None:
+        self.bar.close()
+        self.logger.close()
+        self.checkpoints.close()
+

@@ -1,0 +1,53 @@
+"""Orbax checkpoints of a whole training state, with a JSON sidecar of host-side counters."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import jax
+import orbax.checkpoint as ocp
+
+logging.getLogger("absl").setLevel(logging.ERROR)
+
+
+class Checkpoints:
+    """Save and restore `(state pytree, meta dict)` pairs under `directory`, newest kept."""
+
+    def __init__(self, directory: Path, keep: int = 2) -> None:
+        self.directory = Path(directory).resolve()
+        options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True)
+        self._manager = ocp.CheckpointManager(self.directory, options=options)
+
+    def latest(self) -> int | None:
+        """The newest saved step, or None."""
+        return self._manager.latest_step()
+
+    def save(self, step: int, state: Any, meta: dict[str, Any]) -> None:
+        """Write a checkpoint and wait until it is on disk."""
+        args = ocp.args.Composite(state=ocp.args.StandardSave(state),
+                                  meta=ocp.args.JsonSave(meta))
+        self._manager.save(step, args=args, force=True)
+        self._manager.wait_until_finished()
+
+    def restore(self, like: Any, step: int | None = None) -> tuple[Any, dict[str, Any]]:
+        """The state (shaped like `like`) and meta of `step` (default: the newest)."""
+        step = self.latest() if step is None else step
+        if step is None:
+            raise ValueError(f"no checkpoint in {self.directory}; start a new run instead")
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+        args = ocp.args.Composite(state=ocp.args.StandardRestore(abstract),
+                                  meta=ocp.args.JsonRestore())
+        try:
+            restored = self._manager.restore(step, args=args)
+        except Exception as err:  # orbax raises many kinds on a damaged folder
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise ValueError(
+                f"checkpoint {step} in {self.directory} cannot be read ({first[:200]}); "
+                "delete that step's folder to fall back to an older one, or start a new run"
+            ) from None
+        return restored["state"], restored["meta"]
+
+    def close(self) -> None:
+        self._manager.close()

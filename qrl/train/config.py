@@ -1,0 +1,88 @@
+"""A run's whole config: one frozen dataclass, printed and saved with the run."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from qrl.agents.config import DDQNConfig
+from qrl.models.qnetwork import ModelConfig
+
+BACKENDS = ("jax", "atari", "gymnasium")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Which environment, how many copies per seed, and its options."""
+
+    name: str = "CartPole-v1"
+    backend: str = "jax"          # "jax" (gymnax, fully jitted) | "atari" | "gymnasium"
+    num_envs: int = 1             # parallel environments per seed
+    sticky: float = 0.0           # Atari repeat-action probability (Machado et al.: 0.25)
+    clip_reward: bool = True      # Atari reward clipping to [-1, 1]
+    max_episode_steps: int | None = None  # override the env's time limit
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything a run depends on; `total_frames` counts emulator frames (env steps for
+    CartPole/MinAtar, where frame_skip = 1) per seed."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    agent: DDQNConfig = field(default_factory=DDQNConfig)
+    seeds: int = 1
+    seed: int = 0                 # seed k uses PRNGKey(seed) folded with k
+    total_frames: int = 100_000
+    chunk_steps: int = 1_000      # agent steps per jitted chunk (the logging granularity)
+    eval_every_frames: int = 0    # 0: evaluate only at the end
+    eval_episodes: int = 10
+    eval_max_steps: int = 27_000  # agent steps per evaluation episode at most
+    checkpoint_every_chunks: int = 10
+    tensorboard: bool = True
+
+    @property
+    def variant(self) -> str:
+        return self.model.variant
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["variant"] = self.model.variant
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RunConfig:
+        d = dict(d)
+        d.pop("variant", None)
+        return cls(env=EnvConfig(**d.pop("env")), model=ModelConfig(**d.pop("model")),
+                   agent=DDQNConfig(**d.pop("agent")), **d)
+
+    def save(self, out: Path) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+    @classmethod
+    def load(cls, out: Path) -> RunConfig:
+        path = Path(out) / "config.json"
+        if not path.is_file():
+            raise ValueError(f"no run folder at {out} (missing config.json); check the path")
+        try:
+            return cls.from_dict(json.loads(path.read_text()))
+        except (json.JSONDecodeError, TypeError, KeyError) as err:
+            raise ValueError(f"{path} is not a qrl run config ({err}); start a new run") from None
+
+    def check(self) -> None:
+        """One-line errors for impossible settings."""
+        if self.seeds < 1:
+            raise ValueError(f"--seeds must be at least 1, got {self.seeds}")
+        if self.total_frames < 1:
+            raise ValueError(f"--frames/--steps must be positive, got {self.total_frames}")
+        if self.env.backend not in BACKENDS:
+            raise ValueError(f"unknown env backend {self.env.backend!r}; valid: {BACKENDS}")
+        if self.env.num_envs < 1:
+            raise ValueError(f"--envs must be at least 1, got {self.env.num_envs}")
+        if self.chunk_steps < 1 or self.checkpoint_every_chunks < 1:
+            raise ValueError("chunk_steps and checkpoint_every_chunks must be positive")
