@@ -15,7 +15,7 @@ import json
 import sys
 from pathlib import Path
 
-from experiments._cli import guarded, positive, print_config
+from experiments._cli import Parser, guarded, positive, print_config
 from qrl.agents.config import DDQNConfig
 from qrl.models.qnetwork import ModelConfig, make_q_network
 from qrl.models.variants import parse_variant
@@ -25,7 +25,7 @@ ATARI_OBS = (84, 84, 4)
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m experiments.atari",
+    p = Parser(prog="python -m experiments.atari",
                                 description=__doc__.splitlines()[0])
     p.add_argument("--variant", default="D10Q",
                    help="{D|C}{5|10|15}{D|Q}, classical, nature or classical-small")

@@ -12,7 +12,7 @@ import dataclasses
 import json
 from pathlib import Path
 
-from experiments._cli import guarded, positive, print_config
+from experiments._cli import Parser, guarded, positive, print_config
 from qrl.agents.config import DDQNConfig
 from qrl.models.qnetwork import ModelConfig
 from qrl.models.variants import parse_variant
@@ -28,7 +28,7 @@ CARTPOLE_AGENT = DDQNConfig(
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m experiments.cartpole",
+    p = Parser(prog="python -m experiments.cartpole",
                                 description=__doc__.splitlines()[0])
     p.add_argument("--variant", default="D5D", help="hybrid {D|C}<qubits>{D|Q} or mlp")
     p.add_argument("--arch", default="paper", choices=["paper", "released"])

@@ -9,7 +9,7 @@ import dataclasses
 import json
 from pathlib import Path
 
-from experiments._cli import guarded, positive, print_config
+from experiments._cli import Parser, guarded, positive, print_config
 from qrl.agents.config import DDQNConfig
 from qrl.models.qnetwork import ModelConfig
 from qrl.models.variants import parse_variant
@@ -25,7 +25,7 @@ MINATAR_AGENT = DDQNConfig(
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m experiments.minatar",
+    p = Parser(prog="python -m experiments.minatar",
                                 description=__doc__.splitlines()[0])
     p.add_argument("--variant", default="C5Q", help="hybrid {D|C}<qubits>{D|Q}, or minatar")
     p.add_argument("--arch", default="paper", choices=["paper", "released"])

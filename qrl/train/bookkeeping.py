@@ -8,6 +8,8 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from qrl.train.checkpoint import Checkpoints
@@ -88,12 +90,17 @@ class RunBook:
         self.frames = frames
 
     @staticmethod
-    def check_finite(loss: np.ndarray, updated: np.ndarray, frames: int) -> None:
-        """Raise Diverged when a real update of any seed gave a NaN or infinite TD loss."""
+    def check_finite(loss: np.ndarray, updated: np.ndarray, frames: int,
+                     params: Any = None) -> None:
+        """Raise Diverged when a real update gave a NaN/inf TD loss or parameters."""
         bad = np.asarray(updated, bool) & ~np.isfinite(np.asarray(loss, np.float64))
         seeds = [k for k in range(bad.shape[0]) if bad[k].any()]
+        if params is not None:
+            ok = np.asarray(_finite_per_seed(params))
+            seeds = sorted(set(seeds) | {k for k in range(ok.shape[0]) if not ok[k]})
         if seeds:
-            raise Diverged(f"the TD loss became NaN/inf for seed(s) {seeds} by frame {frames}")
+            raise Diverged(f"the TD loss or parameters became NaN/inf for seed(s) {seeds} "
+                           f"by frame {frames}")
 
     def wall_s(self) -> float:
         return self.wall_before + time.time() - self.started
@@ -129,3 +136,11 @@ class RunBook:
         self.logger.close()
         self.checkpoints.close()
 
+
+
+@jax.jit
+def _finite_per_seed(params: Any) -> jax.Array:
+    """[S] True where every parameter of that seed is finite."""
+    leaves = [jnp.isfinite(x).reshape(x.shape[0], -1).all(axis=1)
+              for x in jax.tree.leaves(params)]
+    return jnp.stack(leaves).all(axis=0)

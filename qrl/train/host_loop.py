@@ -233,7 +233,8 @@ def train_host(config: RunConfig, out: Path, resume: bool = False,
                 if step % trainer.steps_per_update == 0 and step * E >= cfg.learning_starts:
                     state, m = trainer.learn(state)
                     m = jax.device_get(m)
-                    book.check_finite(m["loss"], np.ones_like(m["loss"], bool), frames)
+                    book.check_finite(m["loss"], np.ones_like(m["loss"], bool), frames,
+                                      state.train.params)
                     for k in range(S):
                         losses[k].append(float(np.mean(m["loss"][k])))
                         qs[k].append(float(np.mean(m["q_mean"][k])))

@@ -188,7 +188,8 @@ def train_jax(config: RunConfig, out: Path, resume: bool = False,
                 new_state, (outs, metrics) = chunk(state, jnp.int32(step0))
                 outs, metrics = jax.device_get((outs, metrics))
                 frames_end = trainer.frames_at(step0 + trainer.chunk_steps)
-                book.check_finite(metrics["loss"], metrics["updated"], frames_end)
+                book.check_finite(metrics["loss"], metrics["updated"], frames_end,
+                                 new_state.train.params)
                 state = new_state
                 _log_chunk(book, trainer, step0, outs, metrics)
                 book.advance(frames_end)

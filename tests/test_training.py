@@ -1,0 +1,152 @@
+"""Training loops end to end: metrics, resume equality, NaN stops, CLI errors."""
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from qrl.agents.config import DDQNConfig
+from qrl.models.qnetwork import ModelConfig
+from qrl.train.checkpoint import Checkpoints
+from qrl.train.config import EnvConfig, RunConfig
+from qrl.train.control import Diverged, Interrupted
+from qrl.train.runner import run
+
+AGENT = DDQNConfig(buffer_size=2_000, train_freq=1, learning_starts=100, target_period=50,
+                   epsilon_schedule="linear", epsilon_duration=500, frame_skip=1,
+                   lr_schedule="constant")
+
+
+def cartpole_config(variant="mlp", **kw):
+    base = dict(env=EnvConfig("CartPole-v1", "jax"), model=ModelConfig(variant=variant),
+                agent=AGENT, seeds=2, total_frames=600, chunk_steps=100,
+                eval_every_frames=300, eval_episodes=2, eval_max_steps=50,
+                checkpoint_every_chunks=2, tensorboard=False)
+    return RunConfig(**(base | kw))
+
+
+def read_metrics(out, seeds):
+    rows = []
+    for k in range(seeds):
+        for line in (out / "metrics" / f"seed{k}.jsonl").read_text().splitlines():
+            rec = json.loads(line)
+            rec.pop("fps", None)
+            rows.append((k, rec))
+    return rows
+
+
+def check_resume_equals_uninterrupted(tmp_path, config):
+    full = tmp_path / "full"
+    results_full = run(config, full)
+    part = tmp_path / "part"
+    with pytest.raises(Interrupted):
+        run(config, part, stop_after_chunks=3)
+    assert Checkpoints(part / "checkpoints").latest() == 3
+    assert not (part / "results.json").exists()
+    results_part = run(config, part, resume=True)
+    assert read_metrics(full, config.seeds) == read_metrics(part, config.seeds)
+    assert results_full["final_eval_return"] == results_part["final_eval_return"]
+    assert results_full["mean_last100_return"] == results_part["mean_last100_return"]
+    return results_full
+
+
+def test_cartpole_run_writes_metrics_and_resumes_exactly(tmp_path):
+    config = cartpole_config()
+    results = check_resume_equals_uninterrupted(tmp_path, config)
+    assert results["finished"] and results["frames"] == 600
+    rows = read_metrics(tmp_path / "full", 2)
+    train = [r for _, r in rows if r["kind"] == "train"]
+    evals = [r for _, r in rows if r["kind"] == "eval"]
+    assert train and len(evals) == 2 * 3  # frames 300, 600 and the final one, per seed
+    assert {"frames", "episode_return", "td_loss", "mean_q", "epsilon", "lr"} <= set(train[-1])
+    assert train[-1]["td_loss"] is not None
+    # the two seeds are independent
+    seed0 = [r["episode_return"] for k, r in rows if k == 0 and r["kind"] == "train"]
+    seed1 = [r["episode_return"] for k, r in rows if k == 1 and r["kind"] == "train"]
+    assert seed0 != seed1
+    saved = RunConfig.load(tmp_path / "full")
+    assert saved == config
+
+
+@pytest.mark.slow
+def test_hybrid_cartpole_resume_equals_uninterrupted(tmp_path):
+    check_resume_equals_uninterrupted(tmp_path, cartpole_config("D5D", total_frames=400))
+
+
+def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
+    agent = dataclasses.replace(AGENT, lr_start=float("inf"), learning_starts=250)
+    config = cartpole_config(agent=agent, checkpoint_every_chunks=1)
+    with pytest.raises(Diverged, match="NaN"):
+        run(config, tmp_path / "nan")
+    ckpt = Checkpoints(tmp_path / "nan" / "checkpoints")
+    latest = ckpt.latest()
+    assert latest == 2  # chunks 1 and 2 had no update; chunk 3 diverged
+    state, meta = ckpt.restore(ckpt_like(config), latest)
+    import jax
+
+    leaves = jax.tree.leaves(state.train.params)
+    assert all(np.isfinite(np.asarray(x)).all() for x in leaves)
+
+
+def ckpt_like(config):
+    import jax
+
+    from qrl.train.jax_loop import make_jax_trainer, seed_keys
+
+    trainer = make_jax_trainer(config)
+    return jax.eval_shape(jax.vmap(trainer.init), seed_keys(config))
+
+
+def test_corrupt_checkpoint_gives_one_clear_error(tmp_path):
+    config = cartpole_config(total_frames=200)
+    run(config, tmp_path / "r")
+    step_dir = next(p for p in (tmp_path / "r" / "checkpoints").iterdir() if p.name.isdigit())
+    for f in step_dir.rglob("*"):
+        if f.is_file() and f.stat().st_size > 0:
+            f.write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="cannot be read"):
+        run(config, tmp_path / "r", resume=True)
+
+
+def test_atari_smoke_run(tmp_path):
+    from experiments.atari import config_from_args, parser
+
+    args = parser().parse_args(["--variant", "classical-small", "--game", "breakout",
+                                "--seeds", "2", "--frames", "1600", "--eval-episodes", "1",
+                                "--eval-max-steps", "50", "--no-tensorboard"])
+    config = config_from_args(args)
+    assert config.agent.learning_starts < 400  # scaled down for a short run
+    results = run(config, tmp_path / "atari")
+    assert results["finished"] and results["frames"] == 1600
+    rows = read_metrics(tmp_path / "atari", 2)
+    assert any(r["kind"] == "train" for _, r in rows)
+    assert sum(r["kind"] == "eval" for _, r in rows) == 2
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
+                          timeout=120)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (("experiments.atari", "--variant", "X7Q", "--frames", "100"), "unknown variant"),
+    (("experiments.atari", "--seeds", "0"), "--seeds"),
+    (("experiments.cartpole", "--resume", "no/such/run"), "no run folder"),
+    (("experiments.cartpole", "--variant", "nature"), "CartPole takes"),
+    (("experiments.minatar", "--variant", "D5"), "unknown variant"),
+])
+def test_bad_arguments_give_one_line_and_exit_2(args, needle):
+    result = cli(*args)
+    assert result.returncode == 2
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and needle in lines[0]
+
+
+def test_fresh_run_refuses_an_existing_run_folder(tmp_path):
+    config = cartpole_config(total_frames=100)
+    config.save(tmp_path / "r")
+    with pytest.raises(ValueError, match="already holds a run"):
+        run(config, tmp_path / "r")
