@@ -82,7 +82,7 @@ class RunBook:
         now = time.time()
         t0, f0 = self._fps_mark
         if now - t0 > 0:
-            self.fps = (frames - f0) * self.config.seeds / (now - t0)
+            self.fps = (frames - f0) / (now - t0)  # frames per second, per seed
         self._fps_mark = (now, frames)
         self.bar.update(max(0, min(frames, self.config.total_frames) - self.bar.n))
         recent = ["-" if not r else f"{np.mean(list(r)[-10:]):.1f}" for r in self.returns]

@@ -1,0 +1,193 @@
+"""Reading run folders: config, per-seed metrics, results and status (finished/interrupted/missing).
+
+A run folder holds `config.json`, `metrics/seed{k}.jsonl` (one JSON object per line with at
+least `kind`, `frames`, `episode_return`), `results.json` once finished, and `checkpoints/`.
+Everything here reads defensively: a broken line or a missing key is skipped, not fatal.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+FINISHED, INTERRUPTED, MISSING = "finished", "interrupted", "missing"
+STATUSES = (FINISHED, INTERRUPTED, MISSING)
+ATARI_GAMES = ("pong", "breakout")
+_SEED_FILE = re.compile(r"^seed(\d+)\.jsonl$")
+
+
+def read_json(path: Path) -> dict[str, Any] | None:
+    """A JSON object from `path`, or None if it is missing, unreadable or not an object."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def load_config(run_dir: str | Path) -> dict[str, Any]:
+    """The run's `config.json` ({} if absent or broken)."""
+    return read_json(Path(run_dir) / "config.json") or {}
+
+
+def load_results(run_dir: str | Path) -> dict[str, Any] | None:
+    """The run's `results.json`, or None before the run has finished."""
+    return read_json(Path(run_dir) / "results.json")
+
+
+def run_status(run_dir: str | Path) -> str:
+    """"finished" (results.json says so), "interrupted" (checkpoints/ only) or "missing"."""
+    run_dir = Path(run_dir)
+    results = load_results(run_dir)
+    if results is not None and results.get("finished", False) is True:
+        return FINISHED
+    if (run_dir / "checkpoints").is_dir():
+        return INTERRUPTED
+    return MISSING
+
+
+def read_jsonl(path: Path) -> list[dict[str, Any]]:
+    """The JSON objects of a .jsonl file, skipping blank or broken lines (a run may be cut)."""
+    records = []
+    try:
+        lines = Path(path).read_text().splitlines()
+    except OSError:
+        return records
+    for line in lines:
+        line = line.strip()
+        if not line:
+            continue
+        try:
+            record = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(record, dict):
+            records.append(record)
+    return records
+
+
+def load_metrics(run_dir: str | Path) -> dict[int, list[dict[str, Any]]]:
+    """{seed: [records in file order]} from `metrics/seed{k}.jsonl` (seeds in order)."""
+    metrics_dir = Path(run_dir) / "metrics"
+    if not metrics_dir.is_dir():
+        return {}
+    out = {}
+    for path in metrics_dir.iterdir():
+        match = _SEED_FILE.match(path.name)
+        if match:
+            out[int(match.group(1))] = read_jsonl(path)
+    return dict(sorted(out.items()))
+
+
+def series(records: list[dict[str, Any]], kind: str = "train",
+           key: str = "episode_return") -> tuple[list[float], list[float]]:
+    """(frames, values) of the records of one kind that carry both numbers, sorted by frames."""
+    pairs = []
+    for r in records:
+        if r.get("kind", "train") != kind:
+            continue
+        frames, value = r.get("frames"), r.get(key)
+        if isinstance(frames, int | float) and isinstance(value, int | float):
+            pairs.append((float(frames), float(value)))
+    pairs.sort(key=lambda p: p[0])
+    return [p[0] for p in pairs], [p[1] for p in pairs]
+
+
+def normalize_game(name: str) -> str:
+    """A short game key from an env name: "ALE/Pong-v5" -> "pong", "CartPole-v1" -> "cartpole"."""
+    raw = str(name).strip()
+    low = raw.lower()
+    if low.startswith("ale/"):
+        low = low[4:]
+    for suffix in ("noframeskip", "deterministic"):
+        low = re.sub(suffix + r"(-v\d+)?$", "", low)
+    low = re.sub(r"-v\d+$", "", low)
+    low = re.sub(r"-minatar$", "", low)
+    if "minatar" in raw.lower():
+        base = re.sub(r"minatar[-_/]?", "", low)
+        return f"minatar-{base}" if base else "minatar"
+    return low.replace("_", "-")
+
+
+def config_game(config: dict[str, Any]) -> str | None:
+    """The normalized game of a run's config (`env.name`, or `game`/`env` strings), if any."""
+    env = config.get("env")
+    for candidate in (env.get("name") if isinstance(env, dict) else env,
+                      env.get("game") if isinstance(env, dict) else None,
+                      config.get("game")):
+        if isinstance(candidate, str) and candidate:
+            return normalize_game(candidate)
+    return None
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run folder as read from disk."""
+
+    path: Path
+    config: dict[str, Any]
+    status: str
+    metrics: dict[int, list[dict[str, Any]]] = field(repr=False)
+    results: dict[str, Any] | None = None
+
+    @property
+    def variant(self) -> str:
+        """The config's variant (`variant` or `model.variant`), else the folder name's part
+        before the last '-'."""
+        model = self.config.get("model")
+        for variant in (self.config.get("variant"),
+                        model.get("variant") if isinstance(model, dict) else None):
+            if isinstance(variant, str) and variant:
+                return variant
+        return self.path.name.rsplit("-", 1)[0]
+
+    @property
+    def game(self) -> str:
+        """The normalized game key (config first, else the folder name's last '-' part)."""
+        return config_game(self.config) or normalize_game(self.path.name.rsplit("-", 1)[-1])
+
+    @property
+    def seeds(self) -> list[int]:
+        return list(self.metrics)
+
+    @property
+    def frames(self) -> float:
+        """The furthest frame count any seed's records reached (0 if none)."""
+        last = [float(r["frames"]) for recs in self.metrics.values() for r in recs
+                if isinstance(r.get("frames"), int | float)]
+        return max(last, default=0.0)
+
+    @property
+    def target_frames(self) -> float | None:
+        """The configured budget (`total_frames`, or `frames`/`steps`/`total_steps`)."""
+        for key in ("total_frames", "frames", "total_steps", "steps"):
+            value = self.config.get(key)
+            if isinstance(value, int | float):
+                return float(value)
+        return None
+
+    @property
+    def label(self) -> str:
+        return f"{self.variant}-{self.game}"
+
+
+def load_run(run_dir: str | Path) -> Run:
+    """Read one run folder (ValueError if it is not a folder)."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ValueError(f"run folder {run_dir} does not exist; give a folder with config.json "
+                         "and metrics/seed*.jsonl")
+    return Run(run_dir, load_config(run_dir), run_status(run_dir), load_metrics(run_dir),
+               load_results(run_dir))
+
+
+def find_runs(root: str | Path) -> list[Run]:
+    """Every run folder under `root` (found recursively by config.json), sorted by path."""
+    root = Path(root)
+    if not root.is_dir():
+        return []
+    dirs = sorted({p.parent for p in root.rglob("config.json")})
+    return [load_run(d) for d in dirs]
