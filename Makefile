@@ -15,7 +15,10 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m experiments.demo --out runs/demo
+	rm -rf runs/demo
+	$(BIN)/python -m experiments.cartpole --variant D5D --seeds 2 --steps 10000 \
+		--eval-every 2500 --out runs/demo
+	$(BIN)/python -m experiments.plot runs/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow"

@@ -42,8 +42,15 @@ def test_qcnn_pairs_and_pool():
     assert [g.scale for g in pool.gates][-3:] == [-1.0, -1.0, -1.0]
 
 
-@pytest.mark.parametrize("arch", ["paper", "released"])
-@pytest.mark.parametrize("n,actions", [(4, 4), (5, 4), (5, 6), (6, 4), (10, 4), (10, 6)])
+FAST_CASES = {("paper", 4, 4), ("paper", 5, 6), ("released", 5, 4), ("released", 6, 4),
+              ("paper", 10, 4), ("released", 10, 6)}
+
+
+@pytest.mark.parametrize("arch,n,actions", [
+    case if case in FAST_CASES else pytest.param(*case, marks=pytest.mark.slow)
+    for case in [(a, n, k) for a in ("paper", "released")
+                 for n, k in [(4, 4), (5, 4), (5, 6), (6, 4), (10, 4), (10, 6)]]
+])
 def test_circuit_matches_cirq(arch, n, actions):
     circuit = build_circuit(arch, n, actions, "Q")
     inputs, weights = random_values(circuit, seed=n * 10 + actions)

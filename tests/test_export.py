@@ -33,9 +33,11 @@ def qasm_readouts(text: str, n_qubits: int, readouts) -> np.ndarray:
                      .expectation_from_state_vector(state, index).real for r in readouts])
 
 
-@pytest.mark.parametrize("variant,arch,actions", [("D5Q", "paper", 4), ("C5D", "paper", 6),
-                                                  ("D5Q", "paper", 6),
-                                                  ("D10Q", "released", 4)])
+@pytest.mark.parametrize("variant,arch,actions", [
+    ("D5Q", "paper", 6), ("D10Q", "released", 4),
+    pytest.param("C5D", "paper", 6, marks=pytest.mark.slow),
+    pytest.param("D5Q", "paper", 4, marks=pytest.mark.slow),
+])
 def test_cli_readouts_match_simulation_of_its_own_qasm(variant, arch, actions):
     qasm = cli("--variant", variant, "--arch", arch, "--actions", str(actions), "--seed", "3")
     assert qasm.returncode == 0, qasm.stderr

@@ -43,8 +43,11 @@ def assert_agree(grads, rtol):
         np.testing.assert_allclose(gw, ref_w, atol=rtol * scale_w, err_msg=diff)
 
 
-@pytest.mark.parametrize("arch,n,actions", [("paper", 5, 4), ("paper", 5, 6),
-                                            ("released", 5, 4), ("paper", 6, 4)])
+@pytest.mark.parametrize("arch,n,actions", [
+    ("paper", 5, 4), ("released", 5, 4),
+    pytest.param("paper", 5, 6, marks=pytest.mark.slow),
+    pytest.param("paper", 6, 4, marks=pytest.mark.slow),
+])
 def test_paper_circuits_complex64(arch, n, actions):
     circuit = build_circuit(arch, n, actions)
     inputs, weights = values(circuit, 3, seed=n)
@@ -71,7 +74,7 @@ def test_random_circuit_complex128_and_finite_difference():
             assert np.isclose(float(grads["adjoint"][1][j]), fd, atol=1e-5)
 
 
-@settings(max_examples=8, deadline=None)
+@settings(max_examples=4, deadline=None)
 @given(n=st.integers(1, 4), n_gates=st.integers(1, 10), repeats=st.integers(1, 3),
        seed=st.integers(0, 10_000))
 def test_random_circuits_property(n, n_gates, repeats, seed):

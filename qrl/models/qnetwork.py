@@ -72,6 +72,9 @@ def make_q_network(config: ModelConfig, obs_shape: Sequence[int], n_actions: int
     if not variant.hybrid:
         module = make_classical(variant.name, obs_shape, n_actions)
         return QNetwork(module, variant, n_actions, n_actions, None)
+    if config.output_scaling and variant.output == "D":
+        raise ValueError(f"--output-scaling scales <Z> readouts of Q-output variants; "
+                         f"{variant.name} has a Dense head already")
     qubits = config.qubits or variant.qubits
     circuit_output = "D" if variant.output == "D" else "Q"
     circuit = build_circuit(config.arch, qubits, n_actions, circuit_output,
