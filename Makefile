@@ -33,7 +33,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check qrl experiments benchmarks tests
 
 bench: $(STAMP)
-	$(BIN)/python -m benchmarks.simulator --qubits 5 10 15 --batch 32
+	$(BIN)/python -m benchmarks.run_all --qubits 5 10 15 --batch 32
 
 clean:
 	rm -rf $(VENV) runs figures .pytest_cache

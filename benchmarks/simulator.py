@@ -1,10 +1,10 @@
 """Time the paper circuit: compile, forward and gradient per qubit count and diff method.
 
-    python -m benchmarks.simulator --qubits 5 10 15 --batch 32
+    python -m benchmarks.simulator --qubits 5 10 15 --batch 32 --method blocks pairs
 
-Prints one JSON line per (qubits, diff): compile_s (forward + gradient), forward_s and grad_s
-(medians over repeats), and the machine.  The gradient is the VJP of the sum of readouts with
-respect to every per-sample input and every weight.
+Prints one JSON line per (qubits, diff, method): compile_s (forward + gradient), forward_s,
+grad_s (medians over repeats), and the machine.  The gradient is the VJP of the sum of readouts
+with respect to every per-sample input and every weight.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from qrl.quantum import DIFF_METHODS, build_circuit, compile_circuit
+from qrl.quantum.engines import DEFAULT_BLOCK_QUBITS, METHODS, single_sample
 
 
 def machine() -> str:
@@ -40,11 +41,20 @@ def median_time(fn, args, repeats: int) -> float:
     return statistics.median(times)
 
 
+def compiled(circuit, diff: str, fuse: bool, method: str, block_qubits: int):
+    """compile_circuit's batched function, for any engine method."""
+    if method == "default":
+        return compile_circuit(circuit, diff, fuse=fuse)
+    core = single_sample(circuit, diff, jnp.complex64, fuse, method, block_qubits)
+    return jax.vmap(lambda i, w: core(jnp.concatenate([i, w])), in_axes=(0, None))
+
+
 def bench(n_qubits: int, diff: str, batch: int, actions: int, repeats: int, arch: str,
-          fuse: bool = True) -> dict:
+          fuse: bool = True, method: str = "default",
+          block_qubits: int = DEFAULT_BLOCK_QUBITS) -> dict:
     """One row of the table."""
     circuit = build_circuit(arch, n_qubits, actions, "Q")
-    run = compile_circuit(circuit, diff, fuse=fuse)
+    run = compiled(circuit, diff, fuse, method, block_qubits)
     rng = np.random.default_rng(0)
     inputs = jnp.asarray(rng.uniform(-np.pi, np.pi, (batch, circuit.n_inputs)), jnp.float32)
     weights = jnp.asarray(rng.uniform(0, 2 * np.pi, circuit.n_weights), jnp.float32)
@@ -56,7 +66,8 @@ def bench(n_qubits: int, diff: str, batch: int, actions: int, repeats: int, arch
     compile_s = time.perf_counter() - t
     return {
         "qubits": n_qubits, "diff": diff, "arch": arch, "batch": batch, "readouts": actions,
-        "gates": circuit.gate_count(), "fuse": fuse,
+        "gates": circuit.gate_count(), "fuse": fuse, "method": method,
+        "block_qubits": block_qubits if method == "blocks" else None,
         "compile_s": round(compile_s, 3),
         "forward_s": median_time(forward, (inputs, weights), repeats),
         "grad_s": median_time(grad, (inputs, weights), repeats),
@@ -73,12 +84,19 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--diff", nargs="+", default=["adjoint", "backprop"], choices=DIFF_METHODS)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--no-fuse", action="store_true", help="one op per gate (for comparison)")
+    p.add_argument("--method", nargs="+", default=["default"], choices=("default",) + METHODS,
+                   help="engine: default (compile_circuit's), blocks, or pairs (one pass per "
+                        "fused 4x4 op, the earlier engine)")
+    p.add_argument("--block-qubits", type=int, nargs="+", default=[DEFAULT_BLOCK_QUBITS],
+                   help="widest block window for --method blocks")
     args = p.parse_args(argv)
     for n in args.qubits:
         for diff in args.diff:
-            row = bench(n, diff, args.batch, args.actions, args.repeats, args.arch,
-                        not args.no_fuse)
-            print(json.dumps(row), flush=True)
+            for method in args.method:
+                for k in (args.block_qubits if method == "blocks" else [DEFAULT_BLOCK_QUBITS]):
+                    row = bench(n, diff, args.batch, args.actions, args.repeats, args.arch,
+                                not args.no_fuse, method, k)
+                    print(json.dumps(row), flush=True)
 
 
 if __name__ == "__main__":

@@ -7,16 +7,11 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
-from qrl.quantum.adjoint import adjoint_readouts
 from qrl.quantum.circuit import Circuit
-from qrl.quantum.parameter_shift import parameter_shift_readouts
-from qrl.quantum.simulate import Plan, expectations, layer_angles, make_plan, run_layers
+from qrl.quantum.engines import single_sample
+from qrl.quantum.simulate import layer_angles, make_plan, run_layers
 
 DIFF_METHODS = ("adjoint", "parameter_shift", "backprop")
-
-
-def _backprop_readouts(plan: Plan, dtype) -> Callable:
-    return lambda angles: expectations(plan, run_layers(plan, angles, dtype))
 
 
 def check_dtype(dtype) -> jnp.dtype:
@@ -40,13 +35,10 @@ def compile_circuit(circuit: Circuit, diff: str = "adjoint", dtype=jnp.complex64
         raise ValueError(f"unknown diff {diff!r}; valid: {', '.join(DIFF_METHODS)}")
     dtype = check_dtype(dtype)
     real = jnp.zeros((), dtype).real.dtype
-    plan = make_plan(circuit, fuse)
-    core = {"adjoint": adjoint_readouts, "parameter_shift": parameter_shift_readouts,
-            "backprop": _backprop_readouts}[diff](plan, dtype)
+    core = single_sample(circuit, diff, dtype, fuse)
 
     def single(inputs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:
-        params = jnp.concatenate([inputs.astype(real), weights.astype(real)])
-        return core(layer_angles(plan, params))
+        return core(jnp.concatenate([inputs.astype(real), weights.astype(real)]))
 
     batched = jax.vmap(single, in_axes=(0, None))
 

@@ -1,0 +1,42 @@
+"""Measure this machine's memory bandwidth and float32 matmul rate with JAX (for the model).
+
+    python -m benchmarks.probe
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+
+import jax
+import jax.numpy as jnp
+
+
+def _best(fn, *args, repeats: int = 10) -> float:
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def main() -> None:
+    x = jnp.ones((2**25,), jnp.float32)  # 128 MiB: far beyond cache
+    stream = _best(jax.jit(lambda v: v * 1.0001 + 0.5), x)
+    bandwidth = 2 * x.nbytes / stream  # read + write
+    a = jnp.ones((2048, 2048), jnp.float32)
+    mm = _best(jax.jit(lambda m: m @ m), a)
+    flops = 2 * 2048**3 / mm
+    s = jnp.ones((64, 2**20 // 32), jnp.float32)  # a k=5 block on 15 qubits x 32 (real form)
+    m = jnp.ones((64, 64), jnp.float32)
+    blk = _best(jax.jit(lambda m, s: m @ s), m, s)
+    print(json.dumps({"stream_GBps": round(bandwidth / 1e9, 2), "matmul_GFLOPs": round(
+        flops / 1e9, 1), "block64_GFLOPs": round(2 * 64 * 64 * s.shape[1] / blk / 1e9, 1),
+        "block64_GBps": round(2 * s.nbytes / blk / 1e9, 2)}))
+
+
+if __name__ == "__main__":
+    main()
