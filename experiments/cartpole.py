@@ -40,6 +40,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--diff", default="adjoint",
                    choices=["adjoint", "parameter_shift", "backprop"])
     p.add_argument("--lr", type=float, default=CARTPOLE_AGENT.lr_start)
+    p.add_argument("--train-freq", type=positive, default=CARTPOLE_AGENT.train_freq,
+                   help="transitions per update")
+    p.add_argument("--target-period", type=positive, default=CARTPOLE_AGENT.target_period,
+                   help="updates between target copies")
     p.add_argument("--eval-every", type=positive, default=10_000, help="env steps")
     p.add_argument("--chunk", type=positive, default=1_000, help="steps per jitted chunk")
     p.add_argument("--out", type=Path, default=Path("runs/cartpole"))
@@ -52,7 +56,8 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     variant = parse_variant(args.variant)
     if not variant.hybrid and variant.name != "mlp":
         raise ValueError(f"CartPole takes hybrid variants or 'mlp', not {variant.name!r}")
-    agent = dataclasses.replace(CARTPOLE_AGENT, lr_start=args.lr)
+    agent = dataclasses.replace(CARTPOLE_AGENT, lr_start=args.lr, train_freq=args.train_freq,
+                                target_period=args.target_period)
     config = RunConfig(
         env=EnvConfig(name="CartPole-v1", backend=args.env, num_envs=args.envs),
         model=ModelConfig(variant=args.variant, arch=args.arch, diff=args.diff),
