@@ -1,0 +1,1 @@
+"""Studies of the circuits: the gradient-variance (barren plateau) study."""
