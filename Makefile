@@ -16,8 +16,8 @@ setup: $(STAMP)
 
 demo: $(STAMP)
 	rm -rf runs/demo
-	$(BIN)/python -m experiments.cartpole --variant D5D --seeds 2 --steps 10000 \
-		--eval-every 2500 --out runs/demo
+	$(BIN)/python -m experiments.cartpole --variant D5D --seeds 2 --steps 20000 \
+		--eval-every 5000 --out runs/demo
 	$(BIN)/python -m experiments.plot runs/demo
 
 test: $(STAMP)

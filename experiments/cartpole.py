@@ -18,11 +18,12 @@ from qrl.models.qnetwork import ModelConfig
 from qrl.models.variants import parse_variant
 from qrl.train.config import EnvConfig, RunConfig
 
-# Settings that learn CartPole within 100k steps (the paper gives none for CartPole).
+# Settings that learn CartPole within 100k steps (the paper gives none for CartPole): 4 envs
+# per seed and one update per 4 transitions (one per vector step).
 CARTPOLE_AGENT = DDQNConfig(
     gamma=0.99, batch_size=32, buffer_size=50_000, target="double", loss="mse",
-    lr_start=1e-3, lr_schedule="constant", target_update="hard", target_period=500,
-    train_freq=1, learning_starts=1_000, epsilon_schedule="linear", epsilon_start=1.0,
+    lr_start=1e-3, lr_schedule="constant", target_update="hard", target_period=125,
+    train_freq=4, learning_starts=1_000, epsilon_schedule="linear", epsilon_start=1.0,
     epsilon_end=0.01, epsilon_duration=10_000, eval_epsilon=0.001, frame_skip=1,
 )
 
@@ -35,7 +36,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=positive, default=5)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=positive, default=100_000, help="env steps per seed")
-    p.add_argument("--envs", type=positive, default=1, help="parallel envs per seed")
+    p.add_argument("--envs", type=positive,
+                   help="parallel envs per seed (default 4; 1 with --env gymnasium)")
     p.add_argument("--env", default="jax", choices=["jax", "gymnasium"])
     p.add_argument("--diff", default="adjoint",
                    choices=["adjoint", "parameter_shift", "backprop"])
@@ -59,7 +61,8 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     agent = dataclasses.replace(CARTPOLE_AGENT, lr_start=args.lr, train_freq=args.train_freq,
                                 target_period=args.target_period)
     config = RunConfig(
-        env=EnvConfig(name="CartPole-v1", backend=args.env, num_envs=args.envs),
+        env=EnvConfig(name="CartPole-v1", backend=args.env,
+                      num_envs=args.envs or (4 if args.env == "jax" else 1)),
         model=ModelConfig(variant=args.variant, arch=args.arch, diff=args.diff),
         agent=agent, seeds=args.seeds, seed=args.seed, total_frames=args.steps,
         chunk_steps=args.chunk, eval_every_frames=args.eval_every, eval_episodes=10,

@@ -34,6 +34,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=positive, default=100_000, help="env steps per seed")
     p.add_argument("--envs", type=positive, default=1)
     p.add_argument("--lr", type=float, default=MINATAR_AGENT.lr_start)
+    p.add_argument("--train-freq", type=positive, default=MINATAR_AGENT.train_freq,
+                   help="transitions per update")
+    p.add_argument("--target-period", type=positive, default=MINATAR_AGENT.target_period,
+                   help="updates between target copies")
     p.add_argument("--output-scaling", action="store_true")
     p.add_argument("--eval-every", type=positive, default=10_000)
     p.add_argument("--chunk", type=positive, default=1_000)
@@ -59,7 +63,8 @@ def main() -> int:
             env=EnvConfig(name="Breakout-MinAtar", backend="jax", num_envs=args.envs),
             model=ModelConfig(variant=args.variant, arch=args.arch,
                               output_scaling=args.output_scaling),
-            agent=dataclasses.replace(MINATAR_AGENT, lr_start=args.lr), seeds=args.seeds,
+            agent=dataclasses.replace(MINATAR_AGENT, lr_start=args.lr, train_freq=args.train_freq,
+                                      target_period=args.target_period), seeds=args.seeds,
             seed=args.seed, total_frames=args.steps, chunk_steps=args.chunk,
             eval_every_frames=args.eval_every, eval_episodes=10, eval_max_steps=1_000,
             tensorboard=not args.no_tensorboard)

@@ -150,3 +150,13 @@ def test_fresh_run_refuses_an_existing_run_folder(tmp_path):
     config.save(tmp_path / "r")
     with pytest.raises(ValueError, match="already holds a run"):
         run(config, tmp_path / "r")
+
+
+def test_gymnasium_cartpole_backend(tmp_path):
+    config = cartpole_config(env=EnvConfig("CartPole-v1", "gymnasium"), total_frames=400)
+    results = run(config, tmp_path / "gym")
+    assert results["finished"] and results["frames"] == 400
+    rows = read_metrics(tmp_path / "gym", 2)
+    train = [r for _, r in rows if r["kind"] == "train"]
+    assert train and all(r["episode_return"] == r["episode_length"] for r in train)
+    assert any(r["td_loss"] is not None for r in train)
