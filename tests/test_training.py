@@ -160,3 +160,33 @@ def test_gymnasium_cartpole_backend(tmp_path):
     train = [r for _, r in rows if r["kind"] == "train"]
     assert train and all(r["episode_return"] == r["episode_length"] for r in train)
     assert any(r["td_loss"] is not None for r in train)
+
+
+SHARDED_RUN = """
+import json, sys, pathlib, jax
+sys.path.insert(0, "tests")
+from test_training import cartpole_config
+from qrl.train.runner import run
+run(cartpole_config(total_frames=300), pathlib.Path(sys.argv[1]))
+print(len(jax.devices()))
+"""
+
+
+@pytest.mark.slow
+def test_seed_axis_sharded_over_two_devices_trains_the_same(tmp_path):
+    import os
+
+    outs = {}
+    for devices in (1, 2):
+        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
+        result = subprocess.run([sys.executable, "-c", SHARDED_RUN, str(tmp_path / str(devices))],
+                                capture_output=True, text=True, env=env, timeout=300)
+        assert result.returncode == 0, result.stderr[-2000:]
+        assert result.stdout.strip().splitlines()[-1] == str(devices)
+        outs[devices] = read_metrics(tmp_path / str(devices), 2)
+    one, two = outs[1], outs[2]
+    assert [(k, r["kind"], r["episode_return"]) for k, r in one] == \
+           [(k, r["kind"], r["episode_return"]) for k, r in two]
+    for (_, a), (_, b) in zip(one, two, strict=True):
+        if a.get("td_loss") is not None:
+            assert np.isclose(a["td_loss"], b["td_loss"], rtol=1e-5)

@@ -24,6 +24,7 @@ from qrl.train.bookkeeping import RunBook
 from qrl.train.config import RunConfig
 from qrl.train.control import Interrupted, stop_on_signals
 from qrl.train.jax_loop import seed_keys
+from qrl.train.sharding import shard_seeds
 
 
 @struct.dataclass
@@ -207,6 +208,7 @@ def train_host(config: RunConfig, out: Path, resume: bool = False,
             state, meta = ckpt.restore(state)
             state = trainer.close_stream(state)
         ckpt.close()
+    state = shard_seeds(state, config.seeds)
     book = RunBook(config, out, meta if meta else None)
     step = int(meta.get("step", 0))
     save_every = config.chunk_steps * config.checkpoint_every_chunks

@@ -21,6 +21,7 @@ from qrl.models.qnetwork import QNetwork, make_q_network
 from qrl.train.bookkeeping import RunBook
 from qrl.train.config import RunConfig
 from qrl.train.control import Interrupted, stop_on_signals
+from qrl.train.sharding import shard_seeds
 
 
 @struct.dataclass
@@ -177,6 +178,7 @@ def train_jax(config: RunConfig, out: Path, resume: bool = False,
         if ckpt.latest() is not None:
             state, meta = ckpt.restore(state)
         ckpt.close()
+    state = shard_seeds(state, config.seeds)
     book = RunBook(config, out, meta if meta else None)
     start_chunk = int(meta.get("chunk", 0))
     eval_every = config.eval_every_frames
