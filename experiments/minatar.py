@@ -18,8 +18,8 @@ from qrl.train.config import EnvConfig, RunConfig
 # MinAtar DQN settings (Young & Tian 2019), shortened for a CPU.
 MINATAR_AGENT = DDQNConfig(
     gamma=0.99, batch_size=32, buffer_size=100_000, target="double", loss="huber",
-    lr_start=1e-3, lr_schedule="constant", target_update="hard", target_period=1_000,
-    train_freq=1, learning_starts=2_000, epsilon_schedule="linear", epsilon_start=1.0,
+    lr_start=1e-3, lr_schedule="constant", target_update="hard", target_period=250,
+    train_freq=4, learning_starts=2_000, epsilon_schedule="linear", epsilon_start=1.0,
     epsilon_end=0.05, epsilon_duration=50_000, eval_epsilon=0.001, frame_skip=1,
 )
 
@@ -31,8 +31,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--arch", default="paper", choices=["paper", "released"])
     p.add_argument("--seeds", type=positive, default=3)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=positive, default=100_000, help="env steps per seed")
-    p.add_argument("--envs", type=positive, default=1)
+    p.add_argument("--steps", type=positive, default=60_000, help="env steps per seed")
+    p.add_argument("--envs", type=positive, default=4, help="parallel envs per seed")
     p.add_argument("--lr", type=float, default=MINATAR_AGENT.lr_start)
     p.add_argument("--train-freq", type=positive, default=MINATAR_AGENT.train_freq,
                    help="transitions per update")
