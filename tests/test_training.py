@@ -190,3 +190,30 @@ def test_seed_axis_sharded_over_two_devices_trains_the_same(tmp_path):
     for (_, a), (_, b) in zip(one, two, strict=True):
         if a.get("td_loss") is not None:
             assert np.isclose(a["td_loss"], b["td_loss"], rtol=1e-5)
+
+
+def test_sigint_checkpoints_and_resume_finishes(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "sig"
+    cmd = [sys.executable, "-m", "experiments.cartpole", "--variant", "mlp", "--seeds", "2",
+           "--steps", "400000", "--chunk", "200", "--eval-every", "100000", "--out", str(out),
+           "--no-tensorboard"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    metrics = out / "metrics" / "seed0.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (metrics.exists() and metrics.stat().st_size > 0):
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-1000:]
+    assert "--resume" in err
+    assert Checkpoints(out / "checkpoints").latest() is not None
+    assert not (out / "results.json").exists()
+    config = json.loads((out / "config.json").read_text())
+    config["total_frames"] = 2_000  # finish quickly: the saved config is what a resume uses
+    (out / "config.json").write_text(json.dumps(config))
+    done = cli("experiments.cartpole", "--resume", str(out), "--no-tensorboard")
+    assert done.returncode == 0, done.stderr[-1000:]
+    assert json.loads((out / "results.json").read_text())["finished"]
