@@ -6,21 +6,17 @@
 from __future__ import annotations
 
 import json
-import statistics
-import time
 
 import jax
 import jax.numpy as jnp
 
+from benchmarks.simulator import median_time
+
 
 def _best(fn, *args, repeats: int = 10) -> float:
+    """Median time after one compiling call."""
     jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+    return median_time(fn, args, repeats)
 
 
 def main() -> None:

@@ -56,3 +56,20 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:  # type: ignore[override]
         fail(f"{message} (see {self.prog} --help)")
+
+
+def add_agent_flags(p: argparse.ArgumentParser, defaults) -> None:
+    """--lr, --train-freq and --target-period with `defaults` (a DDQNConfig) as defaults."""
+    p.add_argument("--lr", type=float, default=defaults.lr_start)
+    p.add_argument("--train-freq", type=positive, default=defaults.train_freq,
+                   help="transitions per update")
+    p.add_argument("--target-period", type=positive, default=defaults.target_period,
+                   help="updates between target copies")
+
+
+def agent_from_args(defaults, args: argparse.Namespace):
+    """`defaults` with the flags of `add_agent_flags` applied."""
+    import dataclasses
+
+    return dataclasses.replace(defaults, lr_start=args.lr, train_freq=args.train_freq,
+                               target_period=args.target_period)

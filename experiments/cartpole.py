@@ -8,11 +8,17 @@ The whole loop is jitted (gymnax CartPole inside `lax.scan`, vmapped over seeds)
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from pathlib import Path
 
-from experiments._cli import Parser, guarded, positive, print_config
+from experiments._cli import (
+    Parser,
+    add_agent_flags,
+    agent_from_args,
+    guarded,
+    positive,
+    print_config,
+)
 from qrl.agents.config import DDQNConfig
 from qrl.models.qnetwork import ModelConfig
 from qrl.models.variants import parse_variant
@@ -29,8 +35,7 @@ CARTPOLE_AGENT = DDQNConfig(
 
 
 def parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m experiments.cartpole",
-                                description=__doc__.splitlines()[0])
+    p = Parser(prog="python -m experiments.cartpole", description=__doc__.splitlines()[0])
     p.add_argument("--variant", default="D5D", help="hybrid {D|C}<qubits>{D|Q} or mlp")
     p.add_argument("--arch", default="paper", choices=["paper", "released"])
     p.add_argument("--seeds", type=positive, default=5)
@@ -41,11 +46,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--env", default="jax", choices=["jax", "gymnasium"])
     p.add_argument("--diff", default="adjoint",
                    choices=["adjoint", "parameter_shift", "backprop"])
-    p.add_argument("--lr", type=float, default=CARTPOLE_AGENT.lr_start)
-    p.add_argument("--train-freq", type=positive, default=CARTPOLE_AGENT.train_freq,
-                   help="transitions per update")
-    p.add_argument("--target-period", type=positive, default=CARTPOLE_AGENT.target_period,
-                   help="updates between target copies")
+    add_agent_flags(p, CARTPOLE_AGENT)
     p.add_argument("--eval-every", type=positive, default=10_000, help="env steps")
     p.add_argument("--chunk", type=positive, default=1_000, help="steps per jitted chunk")
     p.add_argument("--out", type=Path, default=Path("runs/cartpole"))
@@ -58,8 +59,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     variant = parse_variant(args.variant)
     if not variant.hybrid and variant.name != "mlp":
         raise ValueError(f"CartPole takes hybrid variants or 'mlp', not {variant.name!r}")
-    agent = dataclasses.replace(CARTPOLE_AGENT, lr_start=args.lr, train_freq=args.train_freq,
-                                target_period=args.target_period)
+    agent = agent_from_args(CARTPOLE_AGENT, args)
     config = RunConfig(
         env=EnvConfig(name="CartPole-v1", backend=args.env,
                       num_envs=args.envs or (4 if args.env == "jax" else 1)),

@@ -5,11 +5,17 @@ circuit path can be seen learning in minutes: `python -m experiments.minatar --v
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from pathlib import Path
 
-from experiments._cli import Parser, guarded, positive, print_config
+from experiments._cli import (
+    Parser,
+    add_agent_flags,
+    agent_from_args,
+    guarded,
+    positive,
+    print_config,
+)
 from qrl.agents.config import DDQNConfig
 from qrl.models.qnetwork import ModelConfig
 from qrl.models.variants import parse_variant
@@ -25,19 +31,14 @@ MINATAR_AGENT = DDQNConfig(
 
 
 def parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m experiments.minatar",
-                                description=__doc__.splitlines()[0])
+    p = Parser(prog="python -m experiments.minatar", description=__doc__.splitlines()[0])
     p.add_argument("--variant", default="C5Q", help="hybrid {D|C}<qubits>{D|Q}, or minatar")
     p.add_argument("--arch", default="paper", choices=["paper", "released"])
     p.add_argument("--seeds", type=positive, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=positive, default=60_000, help="env steps per seed")
     p.add_argument("--envs", type=positive, default=4, help="parallel envs per seed")
-    p.add_argument("--lr", type=float, default=MINATAR_AGENT.lr_start)
-    p.add_argument("--train-freq", type=positive, default=MINATAR_AGENT.train_freq,
-                   help="transitions per update")
-    p.add_argument("--target-period", type=positive, default=MINATAR_AGENT.target_period,
-                   help="updates between target copies")
+    add_agent_flags(p, MINATAR_AGENT)
     p.add_argument("--output-scaling", action="store_true")
     p.add_argument("--eval-every", type=positive, default=10_000)
     p.add_argument("--chunk", type=positive, default=1_000)
@@ -63,8 +64,7 @@ def main() -> int:
             env=EnvConfig(name="Breakout-MinAtar", backend="jax", num_envs=args.envs),
             model=ModelConfig(variant=args.variant, arch=args.arch,
                               output_scaling=args.output_scaling),
-            agent=dataclasses.replace(MINATAR_AGENT, lr_start=args.lr, train_freq=args.train_freq,
-                                      target_period=args.target_period), seeds=args.seeds,
+            agent=agent_from_args(MINATAR_AGENT, args), seeds=args.seeds,
             seed=args.seed, total_frames=args.steps, chunk_steps=args.chunk,
             eval_every_frames=args.eval_every, eval_episodes=10, eval_max_steps=1_000,
             tensorboard=not args.no_tensorboard)

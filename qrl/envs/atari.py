@@ -200,7 +200,20 @@ def check_actions(actions: Any, num_envs: int, n: int) -> np.ndarray:
     return a.astype(np.int32)
 
 
-class AtariVecEnv:
+class ClosingEnv:
+    """`with env:` closes the env on leaving the block."""
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class AtariVecEnv(ClosingEnv):
     """E Atari games with DeepMind preprocessing; numpy in, numpy out (see module doc)."""
 
     def __init__(
@@ -305,14 +318,6 @@ class AtariVecEnv:
     def close(self) -> None:
         """Release the emulators."""
         self._env.close()
-
-    def __enter__(self) -> AtariVecEnv:
-        """Use as a context manager that closes the env."""
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        """Close on leaving the `with` block."""
-        self.close()
 
 
 def _channels_last(obs: np.ndarray) -> np.ndarray:

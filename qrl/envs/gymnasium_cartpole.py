@@ -14,13 +14,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from qrl.envs.atari import EpisodeTracker, check_actions, env_seeds
+from qrl.envs.atari import ClosingEnv, EpisodeTracker, check_actions, env_seeds
 
 OBS_SHAPE: tuple[int] = (4,)
 N_ACTIONS: int = 2
 
 
-class CartPoleVecEnv:
+class CartPoleVecEnv(ClosingEnv):
     """E gymnasium CartPole-v1 envs behind gymnasium's SyncVectorEnv (next-step autoreset)."""
 
     def __init__(self, num_envs: int, seed: int = 0, max_episode_steps: int = 500) -> None:
@@ -72,14 +72,6 @@ class CartPoleVecEnv:
     def close(self) -> None:
         """Close the envs."""
         self._env.close()
-
-    def __enter__(self) -> CartPoleVecEnv:
-        """Use as a context manager that closes the env."""
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        """Close on leaving the `with` block."""
-        self.close()
 
 
 def make_cartpole(num_envs: int, seed: int = 0, max_episode_steps: int = 500) -> CartPoleVecEnv:
