@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from qrl.quantum import DIFF_METHODS, build_circuit, compile_circuit
-from qrl.quantum.engines import DEFAULT_BLOCK_QUBITS, METHODS, single_sample
+from qrl.quantum.engines import DEFAULT_BLOCK_QUBITS, METHODS, batched_readouts
 
 
 def machine() -> str:
@@ -45,8 +45,7 @@ def compiled(circuit, diff: str, fuse: bool, method: str, block_qubits: int):
     """compile_circuit's batched function, for any engine method."""
     if method == "default":
         return compile_circuit(circuit, diff, fuse=fuse)
-    core = single_sample(circuit, diff, jnp.complex64, fuse, method, block_qubits)
-    return jax.vmap(lambda i, w: core(jnp.concatenate([i, w])), in_axes=(0, None))
+    return batched_readouts(circuit, diff, jnp.complex64, fuse, method, block_qubits)
 
 
 def bench(n_qubits: int, diff: str, batch: int, actions: int, repeats: int, arch: str,

@@ -7,15 +7,14 @@ import pytest
 
 from qrl.quantum import build_circuit
 from qrl.quantum.blocked import group_ops, make_block_plan
-from qrl.quantum.engines import single_sample
+from qrl.quantum.engines import batched_readouts
 from qrl.quantum.random_circuits import random_circuit
 
 from conftest import cirq_reference
 
 
 def batched(circuit, diff, method, k):
-    core = single_sample(circuit, diff, jnp.complex64, True, method, k)
-    return jax.vmap(lambda i, w: core(jnp.concatenate([i, w])), in_axes=(0, None))
+    return batched_readouts(circuit, diff, jnp.complex64, True, method, k)
 
 
 def values(circuit, batch, seed):

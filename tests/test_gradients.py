@@ -129,3 +129,32 @@ def test_adjoint_memory_does_not_grow_with_depth():
     backprop_shallow = grad_temp_bytes(deep_circuit(n, 4), "backprop")
     backprop_deep = grad_temp_bytes(deep_circuit(n, 64), "backprop")
     assert (backprop_deep - backprop_shallow) / 60 > state_bytes  # the reference stores states
+
+
+@pytest.mark.parametrize("method", ["pairs", "blocks"])
+def test_mixed_constant_and_repeated_input_layers(method):
+    """Layers reading inputs and weights together, constant-only layers, repeated input
+    layers: the batched adjoint (shared weight layers) agrees with backprop."""
+    from qrl.quantum.circuit import Block, Gate
+    from qrl.quantum.engines import batched_readouts
+    from qrl.quantum.random_circuits import random_block
+
+    rng = np.random.default_rng(3)
+    stack = LayerStack(5)
+    stack.add("mixed", [(random_block(5, 8, rng), "input"), (random_block(5, 8, rng), "weight")])
+    cnots = Block("cnots", (Gate("cnot", (0, 1)), Gate("cnot", (3, 2))), 0)
+    stack.add("constant", [(cnots, "weight")])
+    stack.add("weights", [(random_block(5, 8, rng), "weight")], repeats=2)
+    stack.add("inputs", [(random_block(5, 6, rng), "input")], repeats=2)
+    circuit = stack.build(((0,), (1, 2), (4,)), "mixed")
+    inputs, weights = values(circuit, 3, 11)
+    c = jnp.asarray([0.3, -1.1, 0.7], jnp.float32)
+    grads = {}
+    for diff in ("backprop", "adjoint"):
+        run = batched_readouts(circuit, diff, jnp.complex64, True, method, 3)
+        f = jax.jit(jax.grad(lambda i, w, run=run: (run(i, w) @ c).sum(), argnums=(0, 1)))
+        grads[diff] = f(inputs, weights)
+    for ref, got in zip(grads["backprop"], grads["adjoint"], strict=True):
+        scale = float(jnp.abs(ref).max())
+        assert scale > 1e-3
+        np.testing.assert_allclose(got, ref, atol=1e-4 * scale)

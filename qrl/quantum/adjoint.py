@@ -1,71 +1,109 @@
-"""The adjoint method: one reverse sweep holding two statevectors (Jones & Gacon 2020)."""
+"""The adjoint method over a batch: one reverse sweep holding two statevectors per sample
+(Jones & Gacon 2020), for any engine that supplies its `SweepOps`.
+
+Layers reading only weights ("shared") have one set of matrices for the whole batch: their
+cotangents are summed over the batch before the matrices' own VJP, which then runs once.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from qrl.quantum.simulate import (
-    LayerPlan,
-    Plan,
-    apply_matrix,
-    expectations,
-    run_layers,
-    scan_repeats,
-)
+from qrl.quantum.simulate import scan_repeats
 
 
-def _op_cotangent(lam: jnp.ndarray, psi: jnp.ndarray, qubits: tuple[int, ...]) -> jnp.ndarray:
-    """G[a, b] = sum over the other qubits of conj(lam)[a, ...] psi[b, ...]."""
-    k = len(qubits)
-    front = tuple(range(k))
-    lam_m = jnp.moveaxis(lam, qubits, front).reshape(2**k, -1)
-    psi_m = jnp.moveaxis(psi, qubits, front).reshape(2**k, -1)
-    return jnp.conj(lam_m) @ psi_m.T
+class LayerOps(Protocol):
+    """One layer's ops, as the adjoint sweep sees them (one sample's state)."""
+
+    n_ops: int
+
+    def matrices(self, angles: jnp.ndarray) -> Sequence[jnp.ndarray]:
+        """Every op's complex matrix, in application order."""
+
+    def undo(self, state: jnp.ndarray, matrix: jnp.ndarray, op: int) -> jnp.ndarray:
+        """Apply the op's matrix's adjoint to a state."""
+
+    def cotangent(self, lam: jnp.ndarray, psi: jnp.ndarray, op: int) -> jnp.ndarray:
+        """G[a, b] = sum over the op's other qubits of conj(lam)[a, ...] psi[b, ...]."""
 
 
-def _layer_backward(lp: LayerPlan, psi, lam, angles, dtype):
-    """Undo one repeat of a layer, returning the gradient of its angles."""
-    mats = lp.fused.op_matrices(angles, dtype)
-    cotangents = []
-    for o in reversed(range(lp.fused.n_ops)):
-        qubits = lp.fused.qubits[o]
-        u_dag = jnp.conj(mats[o]).T
-        psi = apply_matrix(psi, u_dag, qubits)
-        cotangents.append(_op_cotangent(lam, psi, qubits))
-        lam = apply_matrix(lam, u_dag, qubits)
-    g = jnp.stack(cotangents[::-1])
+@dataclass(frozen=True, eq=False)
+class SweepOps:
+    """An engine's single-sample pieces: run, readouts, observable weighting, layers."""
+
+    run: Callable[[tuple[jnp.ndarray, ...]], jnp.ndarray]   # angles -> final state
+    expectations: Callable[[jnp.ndarray], jnp.ndarray]      # state -> readouts [R]
+    weight: Callable[[jnp.ndarray, jnp.ndarray], jnp.ndarray]  # state * diag w [2^n]
+    signs: np.ndarray  # [2^n, R]
+    layers: tuple[Any, ...]  # LayerOps per layer
+
+
+def _layer_backward(layer: LayerOps, psi, lam, angles, batched: bool):
+    """Undo one repeat of a layer; the gradient of its angles (summed over a batch)."""
+    mats = layer.matrices(angles)
+
+    def per_sample(fn):
+        return jax.vmap(fn) if batched else fn
+
+    cotangents = [None] * layer.n_ops
+    for o in reversed(range(layer.n_ops)):
+        undo = per_sample(lambda s, o=o: layer.undo(s, mats[o], o))
+        psi = undo(psi)
+        g = per_sample(lambda l_, p, o=o: layer.cotangent(l_, p, o))(lam, psi)
+        cotangents[o] = g.sum(0) if batched else g
+        lam = undo(lam)
 
     def overlap(a):
-        return 2 * jnp.real(jnp.sum(g * lp.fused.op_matrices(a, dtype)))
+        m = layer.matrices(a)
+        if isinstance(m, jax.Array):
+            return 2 * jnp.real(jnp.sum(jnp.stack(cotangents) * m))
+        return 2 * sum(jnp.real(jnp.sum(g * x)) for g, x in zip(cotangents, m, strict=True))
 
     return psi, lam, jax.grad(overlap)(angles)
 
 
-def adjoint_readouts(plan: Plan, dtype) -> Callable:
-    """angles (per layer) -> readouts, with the adjoint method as its custom VJP."""
+def adjoint_readouts(ops: SweepOps, shared: tuple[bool, ...]) -> Callable:
+    """Batched angles -> readouts [B, R], with the adjoint method as its custom VJP.
+
+    angles: per layer [B, repeats, P], or [repeats, P] where `shared` (weights only).
+    """
+    axes = tuple(None if s else 0 for s in shared)
+    run = jax.vmap(ops.run, in_axes=(axes,))
+    expect = jax.vmap(ops.expectations)
 
     @jax.custom_vjp
     def readouts(angles):
-        return expectations(plan, run_layers(plan, angles, dtype))
+        return expect(run(angles))
 
     def fwd(angles):
-        psi = run_layers(plan, angles, dtype)
-        return expectations(plan, psi), (angles, psi)
+        psi = run(angles)
+        return expect(psi), (angles, psi)
 
     def bwd(res, ct):
         angles, psi = res
-        weights = jnp.asarray(plan.signs, ct.dtype) @ ct
-        lam = psi * weights.reshape(psi.shape).astype(dtype)
+        lam = jax.vmap(ops.weight)(psi, ct @ jnp.asarray(ops.signs.T, ct.dtype))
         grads = []
-        for lp, a in zip(reversed(plan.layers), reversed(angles), strict=True):
-            def step(carry, ang, lp=lp):
-                p, l_ = carry
-                p, l_, g = _layer_backward(lp, p, l_, ang, dtype)
-                return (p, l_), g
-            (psi, lam), g = scan_repeats(step, (psi, lam), a, reverse=True)
+        for layer, a, s in zip(reversed(ops.layers), reversed(angles), reversed(shared),
+                               strict=True):
+            if s:
+                def step(carry, ang, layer=layer):
+                    p, l_, g = _layer_backward(layer, *carry, ang, batched=True)
+                    return (p, l_), g
+                (psi, lam), g = scan_repeats(step, (psi, lam), a, reverse=True)
+            else:
+                def step(carry, ang, layer=layer):
+                    one = jax.vmap(lambda p, l_, x: _layer_backward(layer, p, l_, x, False))
+                    p, l_, g = one(*carry, ang)
+                    return (p, l_), g
+                (psi, lam), g = scan_repeats(step, (psi, lam), jnp.swapaxes(a, 0, 1),
+                                             reverse=True)
+                g = jnp.swapaxes(g, 0, 1)
             grads.append(g)
         return (tuple(reversed(grads)),)
 

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from qrl.quantum.circuit import Circuit
-from qrl.quantum.simulate import LayerPlan, apply_matrix, make_plan, readout_signs
+from qrl.quantum.simulate import LayerPlan, apply_matrix, make_plan, readout_signs, scan_repeats
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,12 +119,6 @@ def make_block_plan(circuit: Circuit, fuse_gates: bool = True, block_qubits: int
     return BlockPlan(n, tuple(layers), readout_signs(n, circuit.readouts))
 
 
-def block_angles(plan: BlockPlan, params: jnp.ndarray) -> tuple[jnp.ndarray, ...]:
-    """Each layer's gate angles [repeats, n_parametric] from the parameter vector."""
-    return tuple(params[bl.layer.slots] * bl.layer.scales.astype(params.dtype)
-                 for bl in plan.layers)
-
-
 def real_form(u: jnp.ndarray, dagger: bool = False) -> jnp.ndarray:
     """[[Re, -Im], [Im, Re]] of u (or of its adjoint), shaped [2, d, 2, d]."""
     re, im = jnp.real(u), jnp.imag(u)
@@ -174,14 +168,6 @@ def apply_layer(s: jnp.ndarray, bl: BlockLayer, mats: list[jnp.ndarray], n: int)
     return s
 
 
-def scan_repeats(step, carry, xs: jnp.ndarray, reverse: bool = False):
-    """`lax.scan` over a layer's repeats, or a plain call when there is one."""
-    if xs.shape[0] == 1:
-        carry, y = step(carry, xs[0])
-        return carry, jax.tree.map(lambda v: v[None], y)
-    return jax.lax.scan(step, carry, xs, reverse=reverse)
-
-
 def run_blocks(plan: BlockPlan, angles: tuple[jnp.ndarray, ...], dtype) -> jnp.ndarray:
     """The final state [2, 2^n] (real, imaginary) from |0...0>."""
     real = jnp.zeros((), dtype).real.dtype
@@ -197,3 +183,26 @@ def block_expectations(plan: BlockPlan, s: jnp.ndarray) -> jnp.ndarray:
     """<Z-string> of each readout from a real-form state."""
     probs = s[0] ** 2 + s[1] ** 2
     return probs @ jnp.asarray(plan.signs, probs.dtype)
+
+
+@dataclass(frozen=True, eq=False)
+class BlockLayerOps:
+    """A layer's blocks for the adjoint sweep (adjoint.LayerOps)."""
+
+    bl: BlockLayer
+    n_qubits: int
+    dtype: object
+
+    @property
+    def n_ops(self) -> int:
+        return len(self.bl.blocks)
+
+    def matrices(self, angles: jnp.ndarray) -> list[jnp.ndarray]:
+        return self.bl.block_matrices(angles, self.dtype)
+
+    def undo(self, state: jnp.ndarray, matrix: jnp.ndarray, op: int) -> jnp.ndarray:
+        return apply_block(state, real_form(matrix, dagger=True), self.bl.blocks[op].qubits,
+                           self.n_qubits)
+
+    def cotangent(self, lam: jnp.ndarray, psi: jnp.ndarray, op: int) -> jnp.ndarray:
+        return block_cotangent(lam, psi, self.bl.blocks[op].qubits, self.n_qubits)

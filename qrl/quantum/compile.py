@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 
 from qrl.quantum.circuit import Circuit
-from qrl.quantum.engines import single_sample
+from qrl.quantum.engines import batched_readouts
 from qrl.quantum.simulate import layer_angles, make_plan, run_layers
 
 DIFF_METHODS = ("adjoint", "parameter_shift", "backprop")
@@ -35,12 +35,7 @@ def compile_circuit(circuit: Circuit, diff: str = "adjoint", dtype=jnp.complex64
         raise ValueError(f"unknown diff {diff!r}; valid: {', '.join(DIFF_METHODS)}")
     dtype = check_dtype(dtype)
     real = jnp.zeros((), dtype).real.dtype
-    core = single_sample(circuit, diff, dtype, fuse)
-
-    def single(inputs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:
-        return core(jnp.concatenate([inputs.astype(real), weights.astype(real)]))
-
-    batched = jax.vmap(single, in_axes=(0, None))
+    batched = batched_readouts(circuit, diff, dtype, fuse)
 
     def run(inputs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:
         if inputs.ndim != 2 or inputs.shape[1] != circuit.n_inputs:
@@ -49,7 +44,7 @@ def compile_circuit(circuit: Circuit, diff: str = "adjoint", dtype=jnp.complex64
         if weights.shape != (circuit.n_weights,):
             raise ValueError(f"{circuit.name}: weights must be [{circuit.n_weights}], "
                              f"got {tuple(weights.shape)}")
-        return batched(inputs, weights)
+        return batched(inputs.astype(real), weights.astype(real))
 
     return run
 

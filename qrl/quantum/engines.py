@@ -4,45 +4,86 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from qrl.quantum.adjoint import adjoint_readouts
-from qrl.quantum.block_adjoint import block_adjoint_readouts
-from qrl.quantum.blocked import block_angles, block_expectations, make_block_plan, run_blocks
+import jax
+import jax.numpy as jnp
+
+from qrl.quantum.adjoint import SweepOps, adjoint_readouts
+from qrl.quantum.blocked import (
+    BlockLayerOps,
+    block_expectations,
+    make_block_plan,
+    run_blocks,
+)
 from qrl.quantum.circuit import Circuit
 from qrl.quantum.parameter_shift import parameter_shift_readouts
-from qrl.quantum.simulate import expectations, layer_angles, make_plan, run_layers
+from qrl.quantum.simulate import (
+    LayerPlan,
+    PairLayerOps,
+    expectations,
+    layer_angle,
+    make_plan,
+    run_layers,
+    split_layer_angles,
+)
 
 METHODS = ("auto", "blocks", "pairs")
 DEFAULT_BLOCK_QUBITS = 4
 BLOCKS_FROM_QUBITS = 8  # "auto": below this, per-op passes win (matrix building dominates)
 
 
-def single_sample(circuit: Circuit, diff: str, dtype, fuse: bool = True, method: str = "auto",
-                  block_qubits: int = DEFAULT_BLOCK_QUBITS) -> Callable:
-    """params[n_params] -> readouts[R] for one sample, differentiated by `diff`.
-
-    "blocks" (blocked.py) merges ops into windows of up to `block_qubits` qubits on a real
-    [2, 2^n] state; "pairs" applies each fused 4x4 op (simulate.py); "auto" picks by size.
-    """
+def _sweep_ops(circuit: Circuit, dtype, fuse: bool, method: str,
+               block_qubits: int) -> tuple[SweepOps, tuple[LayerPlan, ...]]:
+    """The chosen engine's single-sample pieces and its layer plans."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
     if method == "auto":
         method = "blocks" if circuit.n_qubits >= BLOCKS_FROM_QUBITS else "pairs"
-    if method == "pairs" or diff == "parameter_shift":
+    if method == "pairs":
         plan = make_plan(circuit, fuse)
-        if diff == "adjoint":
-            core = adjoint_readouts(plan, dtype)
-        elif diff == "parameter_shift":
-            core = parameter_shift_readouts(plan, dtype)
-        else:
-            def core(angles):
-                return expectations(plan, run_layers(plan, angles, dtype))
-        return lambda params: core(layer_angles(plan, params))
+        ops = SweepOps(
+            run=lambda angles: run_layers(plan, angles, dtype),
+            expectations=lambda psi: expectations(plan, psi),
+            weight=lambda psi, w: psi * w.reshape(psi.shape).astype(psi.dtype),
+            signs=plan.signs,
+            layers=tuple(PairLayerOps(lp, dtype) for lp in plan.layers))
+        return ops, plan.layers
     bplan = make_block_plan(circuit, fuse, block_qubits)
-    if diff == "adjoint":
-        core = block_adjoint_readouts(bplan, dtype)
-    else:
-        def core(angles):
-            return block_expectations(bplan, run_blocks(bplan, angles, dtype))
-    return lambda params: core(block_angles(bplan, params))
+    ops = SweepOps(
+        run=lambda angles: run_blocks(bplan, angles, dtype),
+        expectations=lambda s: block_expectations(bplan, s),
+        weight=lambda s, w: s * w.astype(s.dtype)[None],
+        signs=bplan.signs,
+        layers=tuple(BlockLayerOps(bl, bplan.n_qubits, dtype) for bl in bplan.layers))
+    return ops, tuple(bl.layer for bl in bplan.layers)
 
 
+def batched_readouts(circuit: Circuit, diff: str, dtype, fuse: bool = True,
+                     method: str = "auto", block_qubits: int = DEFAULT_BLOCK_QUBITS) -> Callable:
+    """(inputs[B, n_in], weights[n_w]) -> readouts[B, R], differentiated by `diff`.
+
+    "blocks" (blocked.py) merges ops into windows of up to `block_qubits` qubits on a real
+    [2, 2^n] state; "pairs" applies each fused 4x4 op (simulate.py); "auto" picks by size.
+    Layers that read only weights build their matrices once per batch.
+    """
+    n_in = circuit.n_inputs
+    if diff == "parameter_shift":
+        plan = make_plan(circuit, fuse)
+        core = parameter_shift_readouts(plan, dtype)
+        single = lambda i, w: core(split_layer_angles(plan.layers, n_in, i, w))  # noqa: E731
+        return jax.vmap(single, in_axes=(0, None))
+    ops, layers = _sweep_ops(circuit, dtype, fuse, method, block_qubits)
+    if diff != "adjoint":
+        single = lambda i, w: ops.expectations(  # noqa: E731
+            ops.run(split_layer_angles(layers, n_in, i, w)))
+        return jax.vmap(single, in_axes=(0, None))
+    shared = tuple(bool((lp.slots >= n_in).all()) for lp in layers)
+    core = adjoint_readouts(ops, shared)
+
+    def run(inputs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:
+        angles = tuple(
+            layer_angle(lp, n_in, None, weights) if s
+            else jax.vmap(lambda i, lp=lp: layer_angle(lp, n_in, i, weights))(inputs)
+            for lp, s in zip(layers, shared, strict=True))
+        return core(angles)
+
+    return run

@@ -59,6 +59,28 @@ def layer_angles(plan: Plan, params: jnp.ndarray) -> tuple[jnp.ndarray, ...]:
     return tuple(params[lp.slots] * lp.scales.astype(params.dtype) for lp in plan.layers)
 
 
+def layer_angle(lp: LayerPlan, n_inputs: int, inputs: jnp.ndarray | None,
+                weights: jnp.ndarray) -> jnp.ndarray:
+    """One layer's angles [repeats, n_parametric], reading `inputs` only if its slots do."""
+    if (lp.slots >= n_inputs).all():
+        a = weights[lp.slots - n_inputs]
+    elif (lp.slots < n_inputs).all():
+        a = inputs[lp.slots]
+    else:
+        a = jnp.concatenate([inputs, weights])[lp.slots]
+    return a * lp.scales.astype(a.dtype)
+
+
+def split_layer_angles(layers: tuple[LayerPlan, ...], n_inputs: int, inputs: jnp.ndarray,
+                       weights: jnp.ndarray) -> tuple[jnp.ndarray, ...]:
+    """Each layer's angles from one sample's inputs and the weights.
+
+    Under `vmap` over inputs, the weight-only layers' angles (and so their matrices) then
+    stay unbatched: built once per batch and applied as one shared matrix.
+    """
+    return tuple(layer_angle(lp, n_inputs, inputs, weights) for lp in layers)
+
+
 def apply_matrix(psi: jnp.ndarray, u: jnp.ndarray, qubits: tuple[int, ...]) -> jnp.ndarray:
     """Apply a 2^k x 2^k matrix to `qubits` of a state shaped (2,)*n."""
     k = len(qubits)
@@ -102,3 +124,33 @@ def expectations(plan: Plan, psi: jnp.ndarray) -> jnp.ndarray:
     """<Z-string> of each readout."""
     probs = jnp.real(psi * jnp.conj(psi)).reshape(-1)
     return probs @ jnp.asarray(plan.signs, probs.dtype)
+
+
+def op_cotangent(lam: jnp.ndarray, psi: jnp.ndarray, qubits: tuple[int, ...]) -> jnp.ndarray:
+    """G[a, b] = sum over the other qubits of conj(lam)[a, ...] psi[b, ...]."""
+    k = len(qubits)
+    front = tuple(range(k))
+    lam_m = jnp.moveaxis(lam, qubits, front).reshape(2**k, -1)
+    psi_m = jnp.moveaxis(psi, qubits, front).reshape(2**k, -1)
+    return jnp.conj(lam_m) @ psi_m.T
+
+
+@dataclass(frozen=True, eq=False)
+class PairLayerOps:
+    """A layer's fused 4x4 ops for the adjoint sweep (adjoint.LayerOps)."""
+
+    lp: LayerPlan
+    dtype: object
+
+    @property
+    def n_ops(self) -> int:
+        return self.lp.fused.n_ops
+
+    def matrices(self, angles: jnp.ndarray) -> jnp.ndarray:
+        return self.lp.fused.op_matrices(angles, self.dtype)
+
+    def undo(self, state: jnp.ndarray, matrix: jnp.ndarray, op: int) -> jnp.ndarray:
+        return apply_matrix(state, jnp.conj(matrix).T, self.lp.fused.qubits[op])
+
+    def cotangent(self, lam: jnp.ndarray, psi: jnp.ndarray, op: int) -> jnp.ndarray:
+        return op_cotangent(lam, psi, self.lp.fused.qubits[op])
