@@ -59,17 +59,27 @@ class Parser(argparse.ArgumentParser):
 
 
 def add_agent_flags(p: argparse.ArgumentParser, defaults) -> None:
-    """--lr, --train-freq and --target-period with `defaults` (a DDQNConfig) as defaults."""
+    """Agent flags (learning rate and its decay, loss, batch, update and target periods),
+    with `defaults` (a DDQNConfig) as defaults."""
     p.add_argument("--lr", type=float, default=defaults.lr_start)
+    p.add_argument("--lr-end", type=float,
+                   help="decay the learning rate linearly from --lr to this over the run")
+    p.add_argument("--loss", choices=["mse", "huber"], default=defaults.loss)
+    p.add_argument("--batch-size", type=positive, default=defaults.batch_size)
     p.add_argument("--train-freq", type=positive, default=defaults.train_freq,
                    help="transitions per update")
     p.add_argument("--target-period", type=positive, default=defaults.target_period,
                    help="updates between target copies")
 
 
-def agent_from_args(defaults, args: argparse.Namespace):
-    """`defaults` with the flags of `add_agent_flags` applied."""
+def agent_from_args(defaults, args: argparse.Namespace, total_frames: int):
+    """`defaults` with the flags of `add_agent_flags` applied (a run of `total_frames`)."""
     import dataclasses
 
-    return dataclasses.replace(defaults, lr_start=args.lr, train_freq=args.train_freq,
-                               target_period=args.target_period)
+    agent = dataclasses.replace(defaults, lr_start=args.lr, train_freq=args.train_freq,
+                                target_period=args.target_period, loss=args.loss,
+                                batch_size=args.batch_size)
+    if args.lr_end is not None:
+        agent = dataclasses.replace(agent, lr_schedule="linear", lr_end=args.lr_end,
+                                    lr_decay_frames=total_frames)
+    return agent

@@ -59,7 +59,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     variant = parse_variant(args.variant)
     if not variant.hybrid and variant.name != "mlp":
         raise ValueError(f"CartPole takes hybrid variants or 'mlp', not {variant.name!r}")
-    agent = agent_from_args(CARTPOLE_AGENT, args)
+    agent = agent_from_args(CARTPOLE_AGENT, args, args.steps)
     config = RunConfig(
         env=EnvConfig(name="CartPole-v1", backend=args.env,
                       num_envs=args.envs or (4 if args.env == "jax" else 1)),

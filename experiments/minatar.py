@@ -64,7 +64,7 @@ def main() -> int:
             env=EnvConfig(name="Breakout-MinAtar", backend="jax", num_envs=args.envs),
             model=ModelConfig(variant=args.variant, arch=args.arch,
                               output_scaling=args.output_scaling),
-            agent=agent_from_args(MINATAR_AGENT, args), seeds=args.seeds,
+            agent=agent_from_args(MINATAR_AGENT, args, args.steps), seeds=args.seeds,
             seed=args.seed, total_frames=args.steps, chunk_steps=args.chunk,
             eval_every_frames=args.eval_every, eval_episodes=10, eval_max_steps=1_000,
             tensorboard=not args.no_tensorboard)

@@ -102,14 +102,15 @@ def make_update(
     double = jax.vmap(lambda on, tg, r, d: double_q_target(on, tg, r, d, config.gamma))
     plain = jax.vmap(lambda tg, r, d: dqn_target(tg, r, d, config.gamma))
 
-    def loss_fn(params: Any, target_params: Any, batch: Transition):
+    def td_targets(params: Any, target_params: Any, batch: Transition) -> jax.Array:
+        """Bootstrapped targets, computed outside the gradient (plain forwards only)."""
         q_next_target = q_apply(target_params, batch.next_obs)
         if config.target == "double":
             q_next_online = q_apply(params, batch.next_obs)
-            targets = double(q_next_online, q_next_target, batch.reward, batch.terminated)
-        else:
-            targets = plain(q_next_target, batch.reward, batch.terminated)
-        targets = jax.lax.stop_gradient(targets)
+            return double(q_next_online, q_next_target, batch.reward, batch.terminated)
+        return plain(q_next_target, batch.reward, batch.terminated)
+
+    def loss_fn(params: Any, targets: jax.Array, batch: Transition):
         q = q_apply(params, batch.obs)
         action = jnp.asarray(batch.action, jnp.int32)
         loss = jnp.mean(batched_loss(q, action, targets))
@@ -117,8 +118,9 @@ def make_update(
         return loss, (jnp.mean(q_taken), jnp.mean(targets))
 
     def update(state: TrainState, batch: Transition) -> tuple[TrainState, dict[str, jax.Array]]:
+        targets = jax.lax.stop_gradient(td_targets(state.params, state.target_params, batch))
         grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
-        (loss, (q_mean, target_mean)), grads = grad_fn(state.params, state.target_params, batch)
+        (loss, (q_mean, target_mean)), grads = grad_fn(state.params, targets, batch)
         updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
         step = state.step + 1
