@@ -112,10 +112,12 @@ class HostTrainer:
                     jnp.zeros((), bool)))
             return HostSeedState(init_train_state(params, optimizer), buffer, key)
 
-        def act(s, obs, eps):
-            key, k = jax.random.split(s.key)
-            q = net.apply(s.train.params, obs)
-            return s.replace(key=key), choose(jax.random.split(k, E), q, eps, n_valid)
+        def act(params, key, obs, eps):
+            """Next key and epsilon-greedy actions; takes only what it needs, so a call
+            never copies the replay buffer."""
+            key, k = jax.random.split(key)
+            q = net.apply(params, obs)
+            return key, choose(jax.random.split(k, E), q, eps, n_valid)
 
         def store(s, obs, action, reward, term, trunc, first, valid, next_obs):
             if pixels:
@@ -146,7 +148,7 @@ class HostTrainer:
             return s.replace(buffer=b.replace(valid=b.valid.at[:, newest].set(False)))
 
         self.init = jax.jit(jax.vmap(init))
-        self.act = jax.jit(jax.vmap(act))
+        self._act = jax.jit(jax.vmap(act))
         self.store = jax.jit(jax.vmap(store), donate_argnums=0)
         self.learn = jax.jit(jax.vmap(learn), donate_argnums=0)
         self.close_stream = jax.jit(jax.vmap(close_stream))
@@ -157,6 +159,13 @@ class HostTrainer:
         self.greedy = jax.jit(jax.vmap(greedy))
         self.epsilon = jax.jit(jax.vmap(lambda t, ep: epsilon_from_config(cfg, t, ep),
                                         in_axes=(None, 0)))
+
+
+    def act(self, state: HostSeedState, obs: jax.Array,
+            eps: jax.Array) -> tuple[HostSeedState, jax.Array]:
+        """Actions [S, E] for observations [S, E, ...]; the state's keys advance."""
+        key, actions = self._act(state.train.params, state.key, obs, eps)
+        return state.replace(key=key), actions
 
 
 def split_seeds(x: np.ndarray, seeds: int) -> np.ndarray:
