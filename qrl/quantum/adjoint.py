@@ -46,7 +46,7 @@ class SweepOps:
 
 def _layer_backward(layer: LayerOps, psi, lam, angles, batched: bool):
     """Undo one repeat of a layer; the gradient of its angles (summed over a batch)."""
-    mats = layer.matrices(angles)
+    mats, pullback = jax.vjp(layer.matrices, angles)
 
     def per_sample(fn):
         return jax.vmap(fn) if batched else fn
@@ -59,13 +59,14 @@ def _layer_backward(layer: LayerOps, psi, lam, angles, batched: bool):
         cotangents[o] = g.sum(0) if batched else g
         lam = undo(lam)
 
-    def overlap(a):
-        m = layer.matrices(a)
-        if isinstance(m, jax.Array):
-            return 2 * jnp.real(jnp.sum(jnp.stack(cotangents) * m))
-        return 2 * sum(jnp.real(jnp.sum(g * x)) for g, x in zip(cotangents, m, strict=True))
-
-    return psi, lam, jax.grad(overlap)(angles)
+    # d/d(angles) of 2 Re sum(G * M(angles)): the matrices' pullback of 2 G (JAX's
+    # cotangents are not conjugated), reusing the matrices built above.
+    if isinstance(mats, jax.Array):
+        (grad,) = pullback(2 * jnp.stack(cotangents).astype(mats.dtype))
+    else:
+        (grad,) = pullback([2 * g.astype(m.dtype) for g, m in zip(cotangents, mats,
+                                                                  strict=True)])
+    return psi, lam, grad
 
 
 def adjoint_readouts(ops: SweepOps, shared: tuple[bool, ...]) -> Callable:
