@@ -16,7 +16,7 @@ setup: $(STAMP)
 
 demo: $(STAMP)
 	rm -rf runs/demo
-	$(BIN)/python -m experiments.cartpole --variant D5D --seeds 2 --steps 20000 \
+	$(BIN)/python -m experiments.cartpole --variant D5D --seeds 2 --steps 40000 \
 		--eval-every 5000 --out runs/demo
 	$(BIN)/python -m experiments.plot runs/demo
 
