@@ -64,10 +64,6 @@ class BlockPlan:
     layers: tuple[BlockLayer, ...]
     signs: np.ndarray  # [2**n, n_readouts]
 
-    @property
-    def n_blocks(self) -> int:
-        return sum(len(bl.blocks) * bl.layer.slots.shape[0] for bl in self.layers)
-
 
 def group_ops(pairs: tuple[tuple[int, int], ...], block_qubits: int) -> tuple[Block, ...]:
     """Each op joins the first block, at or after the last one touching its qubits, whose
@@ -113,8 +109,7 @@ def make_block_plan(circuit: Circuit, fuse_gates: bool = True, block_qubits: int
         input_block_qubits = max(2, min(block_qubits, (n - 1) // 2))
     layers = []
     for lp in plan.layers:
-        reads_inputs = bool((lp.slots < circuit.n_inputs).any())
-        k = min(input_block_qubits if reads_inputs else block_qubits, n)
+        k = min(input_block_qubits if lp.reads_inputs(circuit.n_inputs) else block_qubits, n)
         layers.append(BlockLayer(lp, group_ops(lp.fused.qubits, k)))
     return BlockPlan(n, tuple(layers), readout_signs(n, circuit.readouts))
 

@@ -76,7 +76,7 @@ def batched_readouts(circuit: Circuit, diff: str, dtype, fuse: bool = True,
         single = lambda i, w: ops.expectations(  # noqa: E731
             ops.run(split_layer_angles(layers, n_in, i, w)))
         return jax.vmap(single, in_axes=(0, None))
-    shared = tuple(bool((lp.slots >= n_in).all()) for lp in layers)
+    shared = tuple(not lp.reads_inputs(n_in) for lp in layers)
     core = adjoint_readouts(ops, shared)
 
     def run(inputs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:

@@ -21,6 +21,10 @@ class LayerPlan:
     scales: np.ndarray  # [n_parametric]
     gate_names: tuple[str, ...]  # of the parametric gates
 
+    def reads_inputs(self, n_inputs: int) -> bool:
+        """Whether any angle comes from the per-sample inputs (slots below n_inputs)."""
+        return bool((self.slots < n_inputs).any())
+
 
 @dataclass(frozen=True, eq=False)
 class Plan:
@@ -62,7 +66,7 @@ def layer_angles(plan: Plan, params: jnp.ndarray) -> tuple[jnp.ndarray, ...]:
 def layer_angle(lp: LayerPlan, n_inputs: int, inputs: jnp.ndarray | None,
                 weights: jnp.ndarray) -> jnp.ndarray:
     """One layer's angles [repeats, n_parametric], reading `inputs` only if its slots do."""
-    if (lp.slots >= n_inputs).all():
+    if not lp.reads_inputs(n_inputs):
         a = weights[lp.slots - n_inputs]
     elif (lp.slots < n_inputs).all():
         a = inputs[lp.slots]

@@ -152,6 +152,7 @@ class HostTrainer:
         self.store = jax.jit(jax.vmap(store), donate_argnums=0)
         self.learn = jax.jit(jax.vmap(learn), donate_argnums=0)
         self.close_stream = jax.jit(jax.vmap(close_stream))
+
         def greedy(params, obs, key):
             keys = jax.random.split(key, obs.shape[0])
             return choose(keys, net.apply(params, obs), cfg.eval_epsilon, n_valid)
@@ -159,7 +160,6 @@ class HostTrainer:
         self.greedy = jax.jit(jax.vmap(greedy))
         self.epsilon = jax.jit(jax.vmap(lambda t, ep: epsilon_from_config(cfg, t, ep),
                                         in_axes=(None, 0)))
-
 
     def act(self, state: HostSeedState, obs: jax.Array,
             eps: jax.Array) -> tuple[HostSeedState, jax.Array]:
