@@ -12,6 +12,7 @@ from qrl.models.encoders import (
     conv_out_size,
     make_encoder,
     min_frame_side,
+    uncovered_rows,
 )
 from qrl.models.preprocess import is_small_frame, scale_frames
 
@@ -279,3 +280,26 @@ def test_modules_reject_too_small_frames():
         DenseEncoder(n_outputs=4, pool=16).init(jax.random.key(0), obs)
     with pytest.raises(ValueError, match="frames"):
         DenseEncoder(n_outputs=4).init(jax.random.key(0), jnp.zeros((3, 4)))
+
+
+def test_uncovered_rows_by_hand():
+    # 10 -> 8 -> 3: the 3x3 stride-2 conv reads rows 0..6 of 8, i.e. input rows 0..8 of 10
+    assert uncovered_rows(10, ((16, 3, 1), (16, 3, 2))) == 1
+    assert uncovered_rows(10, ((16, 3, 1), (16, 4, 2))) == 0
+    # released Atari: 84 -> 13 (rows 0..79) -> 3 (conv1 rows 0..11) -> 1: input rows 0..73
+    assert uncovered_rows(84, ((32, 8, 6), (64, 4, 4), (64, 3, 2))) == 10
+    assert uncovered_rows(84, ((8, 8, 4), (16, 4, 2), (16, 3, 2))) == 0
+    assert uncovered_rows(5, ((16, 8, 1),)) == 5
+
+
+@pytest.mark.parametrize("arch", ["paper", "released"])
+@pytest.mark.parametrize("kind", ["conv", "dense"])
+def test_small_frame_encoders_read_every_pixel(kind, arch):
+    """Every MinAtar pixel moves some output (the paddle lives in the bottom row)."""
+    enc = make_encoder(kind, arch, MINATAR, 8)
+    x = jnp.asarray(sample_obs(MINATAR, batch=4, seed=1))
+    params = enc.init(jax.random.key(0), x)
+    jac = jax.jacfwd(lambda v: enc.apply(params, v))(x)  # [4, 8, 4, 10, 10, 4]
+    sensitivity = jnp.abs(jac).sum(axis=(0, 1, 2, 5))  # per (row, column)
+    assert jac.shape == (4, 8, *x.shape)
+    assert bool(jnp.all(sensitivity > 0)), np.argwhere(np.asarray(sensitivity) == 0)

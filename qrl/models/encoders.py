@@ -11,12 +11,17 @@ e.g. MinAtar's 10x10xC; otherwise Atari's 84x84x4):
 - dense / released (any frame):  Flatten, Dense(3, relu), Dense(50, relu), Dense(n)
 - conv / paper:     Conv(8, 8x8, stride 4), Conv(16, 4x4, stride 2), Conv(16, 3x3, stride 2),
                     Flatten, Dense(32, relu), Dense(n)
-- conv / paper, small:   Conv(16, 3x3, stride 1), Conv(16, 3x3, stride 2), Flatten,
+- conv / paper, small:   Conv(16, 3x3, stride 1), Conv(16, 4x4, stride 2), Flatten,
                          Dense(32, relu), Dense(n)
 - conv / released:  Conv(32, 8x8, stride 6), Conv(64, 4x4, stride 4), Conv(64, 3x3, stride 2),
                     Flatten, Dense(n)
-- conv / released, small:  Conv(32, 3x3, stride 1), Conv(64, 3x3, stride 2),
+- conv / released, small:  Conv(32, 3x3, stride 1), Conv(64, 4x4, stride 2),
                            Conv(64, 3x3, stride 1), Flatten, Dense(n)
+
+The small-frame stacks see every pixel (`uncovered_rows` is 0 for a 10x10 frame); a 3x3
+stride-2 second conv would drop the bottom row, where MinAtar's paddle is. The released
+Atari stack leaves the last 10 rows and columns of an 84x84 frame unseen, as the authors'
+code does.
 - vector / paper:   Dense(16, relu), Dense(16, relu), Dense(n)
 - vector / released:  Dense(3, relu), Dense(50, relu), Dense(n) (the released dense
                       encoder's layers on a flat observation)
@@ -43,6 +48,19 @@ _DEFAULT_INIT = nn.initializers.glorot_uniform()
 def conv_out_size(size: int, kernel: int, stride: int) -> int:
     """Spatial output size of a VALID convolution or pooling (0 if the input is too small)."""
     return max(0, (size - kernel) // stride + 1)
+
+
+def uncovered_rows(size: int, convs: Sequence[ConvSpec]) -> int:
+    """Rows (or columns) at the far edge of a `size`-wide frame that a VALID conv stack never reads."""
+    out = size
+    for _, kernel, stride in convs:
+        out = conv_out_size(out, kernel, stride)
+    if out == 0:
+        return size
+    last = out - 1
+    for _, kernel, stride in reversed(tuple(convs)):
+        last = last * stride + kernel - 1
+    return size - 1 - last
 
 
 def min_frame_side(convs: Sequence[ConvSpec]) -> int:
@@ -168,10 +186,10 @@ def _recipe(kind: str, arch: str, small: bool) -> tuple[type[nn.Module], dict[st
         return DenseEncoder, {"hidden": (16,), "pool": 1} if small else {"hidden": (8,), "pool": 4}
     if arch == "released":
         if small:
-            return ConvEncoder, {"convs": ((32, 3, 1), (64, 3, 2), (64, 3, 1)), "hidden": ()}
+            return ConvEncoder, {"convs": ((32, 3, 1), (64, 4, 2), (64, 3, 1)), "hidden": ()}
         return ConvEncoder, {"convs": ((32, 8, 6), (64, 4, 4), (64, 3, 2)), "hidden": ()}
     if small:
-        return ConvEncoder, {"convs": ((16, 3, 1), (16, 3, 2)), "hidden": (32,)}
+        return ConvEncoder, {"convs": ((16, 3, 1), (16, 4, 2)), "hidden": (32,)}
     return ConvEncoder, {"convs": ((8, 8, 4), (16, 4, 2), (16, 3, 2)), "hidden": (32,)}
 
 
