@@ -51,7 +51,7 @@ def conv_out_size(size: int, kernel: int, stride: int) -> int:
 
 
 def uncovered_rows(size: int, convs: Sequence[ConvSpec]) -> int:
-    """Rows (or columns) at the far edge of a `size`-wide frame that a VALID conv stack never reads."""
+    """Rows (or columns) at the far edge of a `size`-wide frame a VALID conv stack never reads."""
     out = size
     for _, kernel, stride in convs:
         out = conv_out_size(out, kernel, stride)

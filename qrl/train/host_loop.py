@@ -130,14 +130,16 @@ class HostTrainer:
                                       added, s.buffer)
             return s.replace(buffer=buffer)
 
-        def learn(s):
-            def one(c, _):
-                key, k = jax.random.split(c.key)
-                sample = fbuf.sample if pixels else tbuf.sample
-                batch = sample(c.buffer, k, cfg.batch_size)
-                train, metrics = update(c.train, batch)
-                return c.replace(train=train, key=key), metrics
-            return jax.lax.scan(one, s, None, length=self.updates_per_call)
+        def learn(train, key, buffer):
+            """`updates_per_call` updates on fresh samples, unrolled: inside a lax.scan
+            (an XLA while loop) the classical network's convs ran 6x slower on the CPU."""
+            sample = fbuf.sample if pixels else tbuf.sample
+            steps = []
+            for _ in range(self.updates_per_call):
+                key, k = jax.random.split(key)
+                train, metrics = update(train, sample(buffer, k, cfg.batch_size))
+                steps.append(metrics)
+            return train, key, jax.tree.map(lambda *m: jnp.stack(m), *steps)
 
         def close_stream(s):
             """After a resume the last stored step has no successor: mark it invalid."""
@@ -150,7 +152,7 @@ class HostTrainer:
         self.init = jax.jit(jax.vmap(init))
         self._act = jax.jit(jax.vmap(act))
         self.store = jax.jit(jax.vmap(store), donate_argnums=0)
-        self.learn = jax.jit(jax.vmap(learn), donate_argnums=0)
+        self._learn = jax.jit(jax.vmap(learn), donate_argnums=(0, 1))
         self.close_stream = jax.jit(jax.vmap(close_stream))
 
         def greedy(params, obs, key):
@@ -166,6 +168,11 @@ class HostTrainer:
         """Actions [S, E] for observations [S, E, ...]; the state's keys advance."""
         key, actions = self._act(state.train.params, state.key, obs, eps)
         return state.replace(key=key), actions
+
+    def learn(self, state: HostSeedState) -> tuple[HostSeedState, dict[str, jax.Array]]:
+        """Updates on samples of each seed's buffer; metrics [S, updates_per_call]."""
+        train, key, metrics = self._learn(state.train, state.key, state.buffer)
+        return state.replace(train=train, key=key), metrics
 
 
 def split_seeds(x: np.ndarray, seeds: int) -> np.ndarray:
