@@ -36,6 +36,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=positive, default=10_000_000, help="emulator frames/seed")
     p.add_argument("--envs", type=positive, default=1, help="parallel games per seed")
     p.add_argument("--sticky", type=float, default=0.0, help="repeat-action probability")
+    p.add_argument("--atari-env", default="vector", choices=["vector", "python"],
+                   help="vector: ale-py's C++ env (fastest); python: one emulator per game, "
+                        "checkpointed, so --resume continues the games exactly")
     p.add_argument("--protocol", default="paper", choices=["paper", "released"],
                    help="agent hyper-parameters: the paper's or the released code's")
     p.add_argument("--buffer", type=positive, help="replay capacity (frames) per seed")
@@ -79,7 +82,8 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
                                 lr_decay_frames=min(agent.lr_decay_frames, args.frames))
     chunk = 1_000
     config = RunConfig(
-        env=EnvConfig(name=args.game, backend="atari", num_envs=args.envs, sticky=args.sticky),
+        env=EnvConfig(name=args.game, backend="atari", num_envs=args.envs, sticky=args.sticky,
+                      atari_env=args.atari_env),
         model=model_config(args), agent=agent, seeds=args.seeds, seed=args.seed,
         total_frames=args.frames, chunk_steps=chunk,
         checkpoint_every_chunks=max(1, args.checkpoint_every // chunk),

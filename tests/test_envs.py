@@ -111,6 +111,68 @@ def test_atari_rejects_bad_actions():
             env.step(np.zeros(3, int))
 
 
+INFO_KEYS = ("first", "valid", "episode_done", "episode_return", "episode_length", "lives",
+             "episode_frame_number", "raw_reward")
+
+
+@pytest.mark.parametrize("game", ["pong", "breakout"])
+def test_python_atari_env_matches_the_vector_env(game):
+    """Same seeds, no-op starts off: rewards, flags and returns equal; frames equal up to the
+    resize's rounding (one grey level at a few pixels), except the last frame of a truncated
+    game, where the C++ env returns a frame that matches none of the last four screens."""
+    from qrl.envs.atari_python import AtariPyEnv
+
+    kw = dict(seed=3, noop_max=0, max_episode_frames=2_000, episodic_life=True)
+    with make_atari(game, 2, num_threads=1, **kw) as vec, AtariPyEnv(game, 2, **kw) as py:
+        assert py.n_actions == vec.n_actions
+        assert np.array_equal(vec.reset(), py.reset())
+        rng = np.random.default_rng(0)
+        done = 0
+        for _ in range(700):
+            a = rng.integers(0, vec.n_actions, 2)
+            ov, *rest_v, info_v = vec.step(a)
+            op, *rest_p, info_p = py.step(a)
+            for x, y in zip(rest_v, rest_p, strict=True):
+                assert np.array_equal(x, y)
+            for k in INFO_KEYS:
+                assert np.array_equal(info_v[k], info_p[k]), k
+            diff = np.abs(ov.astype(int) - op)[~rest_v[2]]
+            assert diff.max(initial=0) <= 1 and (diff > 0).sum() <= 0.01 * diff.size
+            done += info_v["episode_done"].sum()
+        assert done >= 1  # the comparison crossed a game's end (truncation at 500 steps)
+
+
+def test_python_atari_state_round_trip_continues_exactly():
+    import json
+
+    from qrl.envs.atari_python import AtariPyEnv
+
+    rng = np.random.default_rng(1)
+    with AtariPyEnv("breakout", 2, seed=0, sticky=0.25, episodic_life=True) as env:
+        env.reset()
+        for _ in range(150):
+            env.step(rng.integers(0, 4, 2))
+        state = json.loads(json.dumps(env.get_state()))  # survives a JSON file
+        actions = rng.integers(0, 4, (400, 2))
+        ahead = [env.step(a) for a in actions]
+    with AtariPyEnv("breakout", 2, seed=9, sticky=0.25, episodic_life=True) as other:
+        with pytest.raises(ValueError, match="reset"):
+            other.get_state()
+        other.reset()
+        obs = other.set_state(state)
+        assert obs.shape == (2, 84, 84, 4)
+        again = [other.step(a) for a in actions]
+    assert sum(step[4]["first"].sum() for step in ahead) >= 1  # a new game started meanwhile
+    for x, y in zip(ahead, again, strict=True):
+        for u, v in zip(x[:4], y[:4], strict=True):
+            assert np.array_equal(u, v)
+        for k in INFO_KEYS:
+            assert np.array_equal(x[4][k], y[4][k])
+    with AtariPyEnv("breakout", 3, seed=0) as three, pytest.raises(ValueError, match="games"):
+        three.reset()
+        three.set_state(state)
+
+
 # ----------------------------------------------------------------------------- JAX envs
 
 

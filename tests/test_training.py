@@ -126,6 +126,28 @@ def test_atari_smoke_run(tmp_path):
     assert sum(r["kind"] == "eval" for _, r in rows) == 2
 
 
+def test_atari_python_env_resume_continues_the_games_exactly(tmp_path):
+    """With --atari-env python the emulators are checkpointed: interrupted + resumed equals
+    uninterrupted, episode by episode, evaluation included."""
+    from experiments.atari import config_from_args, parser
+
+    args = parser().parse_args(["--variant", "classical-small", "--game", "breakout",
+                                "--seeds", "2", "--frames", "2400", "--atari-env", "python",
+                                "--eval-episodes", "1", "--eval-max-steps", "50",
+                                "--no-tensorboard"])
+    config = config_from_args(args)
+    assert config.env.atari_env == "python"
+    full = run(config, tmp_path / "full")
+    with pytest.raises(Interrupted):
+        run(config, tmp_path / "part", stop_after_steps=250)
+    part = run(config, tmp_path / "part", resume=True)
+    rows = read_metrics(tmp_path / "full", 2)
+    assert sum(r["kind"] == "train" for _, r in rows) >= 4  # episodes on both sides of 250
+    assert rows == read_metrics(tmp_path / "part", 2)
+    assert full["final_eval_return"] == part["final_eval_return"]
+    assert full["mean_last100_return"] == part["mean_last100_return"]
+
+
 def cli(*args):
     return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
                           timeout=120)

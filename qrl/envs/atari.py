@@ -27,7 +27,8 @@ returns always refer to whole games.
 
 Emulator state save/restore: ale-py 0.12's vector interface exposes no cloneState /
 restoreState (only reset/send/recv), so these envs cannot be checkpointed; a resumed run
-must re-seed them and start new games.
+must re-seed them and start new games. `qrl.envs.atari_python.AtariPyEnv` (same interface,
+one emulator per game in Python) can.
 """
 
 from __future__ import annotations

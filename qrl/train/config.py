@@ -12,6 +12,7 @@ from qrl.agents.config import DDQNConfig
 from qrl.models.qnetwork import ModelConfig
 
 BACKENDS = ("jax", "atari", "gymnasium")
+ATARI_ENVS = ("vector", "python")
 
 
 @dataclass(frozen=True)
@@ -24,6 +25,7 @@ class EnvConfig:
     sticky: float = 0.0           # Atari repeat-action probability (Machado et al.: 0.25)
     clip_reward: bool = True      # Atari reward clipping to [-1, 1]
     max_episode_steps: int | None = None  # override the env's time limit
+    atari_env: str = "vector"     # "vector" (ale-py's C++ env) | "python" (resumes games exactly)
 
 
 @dataclass(frozen=True)
@@ -82,6 +84,9 @@ class RunConfig:
             raise ValueError(f"--frames/--steps must be positive, got {self.total_frames}")
         if self.env.backend not in BACKENDS:
             raise ValueError(f"unknown env backend {self.env.backend!r}; valid: {BACKENDS}")
+        if self.env.atari_env not in ATARI_ENVS:
+            raise ValueError(f"unknown --atari-env {self.env.atari_env!r}; valid: "
+                             f"{', '.join(ATARI_ENVS)}")
         if self.env.num_envs < 1:
             raise ValueError(f"--envs must be at least 1, got {self.env.num_envs}")
         if self.chunk_steps < 1 or self.checkpoint_every_chunks < 1:

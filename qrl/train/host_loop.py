@@ -50,13 +50,15 @@ def make_env(config: RunConfig, copies: int, seed: int) -> HostEnv:
     """Atari games or gymnasium CartPole, `copies` of them."""
     if config.env.backend == "atari":
         from qrl.envs.atari import OBS_SHAPE, make_atari
+        from qrl.envs.atari_python import AtariPyEnv
 
         kwargs = {}
         if config.env.max_episode_steps:
             kwargs["max_episode_frames"] = config.env.max_episode_steps * config.agent.frame_skip
-        env = make_atari(config.env.name, copies, seed=seed, sticky=config.env.sticky,
-                         clip_reward=config.env.clip_reward, frame_skip=config.agent.frame_skip,
-                         **kwargs)
+        build = AtariPyEnv if config.env.atari_env == "python" else make_atari
+        env = build(config.env.name, copies, seed=seed, sticky=config.env.sticky,
+                    clip_reward=config.env.clip_reward, frame_skip=config.agent.frame_skip,
+                    **kwargs)
         return HostEnv(env, tuple(OBS_SHAPE), env.n_actions, True)
     from qrl.envs.gymnasium_cartpole import N_ACTIONS, OBS_SHAPE, make_cartpole
 
@@ -222,7 +224,8 @@ def train_host(config: RunConfig, out: Path, resume: bool = False,
         ckpt = Checkpoints(out / "checkpoints")
         if ckpt.latest() is not None:
             state, meta = ckpt.restore(state)
-            state = trainer.close_stream(state)
+            if "env_state" not in meta:  # the games restart: the stored stream ends here
+                state = trainer.close_stream(state)
         ckpt.close()
     state = shard_seeds(state, config.seeds)
     book = RunBook(config, out, meta if meta else None)
@@ -230,10 +233,14 @@ def train_host(config: RunConfig, out: Path, resume: bool = False,
     save_every = config.chunk_steps * config.checkpoint_every_chunks
     eval_every = config.eval_every_frames
     next_eval = int(meta.get("next_eval", eval_every))
-    losses, qs, lrs = [[] for _ in range(S)], [[] for _ in range(S)], [[] for _ in range(S)]
+    losses, qs, lrs = meta.get("pending_metrics", [[[] for _ in range(S)] for _ in range(3)])
     try:
-        obs = host.env.reset(seed=config.seed + 7919 * step) if step else host.env.reset()
-        first = np.ones(S * E, bool)
+        if "env_state" in meta:  # games saved with the run: continue them exactly
+            obs = host.env.set_state(meta["env_state"])
+            first = np.asarray(meta["first"], bool)
+        else:
+            obs = host.env.reset(seed=config.seed + 7919 * step) if step else host.env.reset()
+            first = np.ones(S * E, bool)
         with stop_on_signals() as stop:
             while step < total_steps:
                 eps = trainer.epsilon(jnp.int32(step * E), jnp.asarray(book.episodes, jnp.int32))
@@ -279,7 +286,11 @@ def train_host(config: RunConfig, out: Path, resume: bool = False,
                 limit = stop_after_steps is not None and step >= stop_after_steps
                 if step % save_every == 0 or step == total_steps or stop or limit:
                     book.advance(frames)
-                    book.save(step, state, {"step": step, "next_eval": next_eval})
+                    extra = {"step": step, "next_eval": next_eval}
+                    if hasattr(host.env, "get_state"):
+                        extra |= {"env_state": host.env.get_state(), "first": first.tolist(),
+                                  "pending_metrics": [losses, qs, lrs]}
+                    book.save(step, state, extra)
                 if stop:
                     raise Interrupted(f"stopped by signal {stop.signal} at frame {frames}")
                 if limit:

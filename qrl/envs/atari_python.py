@@ -1,0 +1,207 @@
+"""Atari games with one ALE emulator per game in Python, so runs can checkpoint the games.
+
+`AtariPyEnv` has the interface and info keys of `qrl.envs.atari.AtariVecEnv` (next-step
+autoreset, `first` / `valid` / `episode_done` flags, raw returns, optional episodic life)
+and the same DeepMind preprocessing, written here in numpy: up to `noop_max` no-op starts,
+FIRE after a reset where the game has it, frame skip with a max over the last two frames,
+84x84 grey by area averaging, a stack of the last 4 frames (zeros before a game's first
+frame, as the vector env does), the minimal action set and a frame limit per game. The frames are close to, not
+byte-equal with, the C++ vector env's, so a run keeps one env kind from start to end.
+
+What it adds: `get_state()` returns every emulator (`cloneState(include_rng=True)`), the
+no-op random generators, the frame stacks and the episode counters as a JSON-able dict,
+and `set_state(state)` puts them back, so a resumed run continues its games exactly.
+"""
+
+from __future__ import annotations
+
+import base64
+import pickle
+from typing import Any
+
+import numpy as np
+
+from qrl.envs.atari import (
+    OBS_SHAPE,
+    ClosingEnv,
+    EpisodeTracker,
+    _rom_path,
+    check_actions,
+    check_game,
+    env_seeds,
+)
+
+SCREEN = (210, 160)
+
+
+def area_matrix(n_in: int, n_out: int) -> np.ndarray:
+    """[n_out, n_in] weights averaging each output cell's share of the input (area resize)."""
+    scale = n_in / n_out
+    m = np.zeros((n_out, n_in), np.float32)
+    for i in range(n_out):
+        lo, hi = i * scale, (i + 1) * scale
+        for j in range(int(np.floor(lo)), min(n_in, int(np.ceil(hi)))):
+            m[i, j] = (min(hi, j + 1) - max(lo, j)) / scale
+    return m
+
+
+_ROWS = area_matrix(SCREEN[0], OBS_SHAPE[0])
+_COLS = area_matrix(SCREEN[1], OBS_SHAPE[1]).T.copy()
+
+
+def downsample(screen: np.ndarray) -> np.ndarray:
+    """A 210x160 grey screen -> 84x84 uint8 by area averaging."""
+    out = _ROWS @ screen.astype(np.float32) @ _COLS
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+def _encode(obj: Any) -> str:
+    return base64.b64encode(pickle.dumps(obj)).decode("ascii")
+
+
+def _decode(text: str) -> Any:
+    return pickle.loads(base64.b64decode(text.encode("ascii")))
+
+
+class AtariPyEnv(ClosingEnv):
+    """E Atari games, one `ale_py.ALEInterface` each; numpy in, numpy out (module doc)."""
+
+    def __init__(self, game: str, num_envs: int, seed: int = 0, sticky: float = 0.0,
+                 clip_reward: bool = True, episodic_life: bool = False, noop_max: int = 30,
+                 frame_skip: int = 4, max_episode_frames: int = 108_000,
+                 use_fire_reset: bool = True) -> None:
+        if not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if not 0.0 <= float(sticky) <= 1.0:
+            raise ValueError(f"sticky (repeat-action probability) must be in [0, 1], got {sticky}")
+        if frame_skip < 1 or noop_max < 0 or max_episode_frames < 1:
+            raise ValueError("frame_skip and max_episode_frames must be >= 1, noop_max >= 0")
+        import ale_py
+
+        self.game, self.rom = game, check_game(game)
+        path = str(_rom_path(self.rom))
+        self.num_envs, self.seed = int(num_envs), int(seed)
+        self.clip_reward, self.episodic_life = bool(clip_reward), bool(episodic_life)
+        self.noop_max, self.frame_skip = int(noop_max), int(frame_skip)
+        self.max_episode_frames = int(max_episode_frames)
+        self.observation_shape = OBS_SHAPE
+        ale_py.ALEInterface.setLoggerMode(ale_py.LoggerMode.Error)
+        self._ales = []
+        for s in env_seeds(self.seed, self.num_envs):
+            ale = ale_py.ALEInterface()
+            ale.setInt("random_seed", int(s))
+            ale.setFloat("repeat_action_probability", float(sticky))
+            ale.loadROM(path)
+            self._ales.append(ale)
+        self._actions = list(self._ales[0].getMinimalActionSet())
+        self.n_actions = len(self._actions)
+        self._fire = ale_py.Action.FIRE in self._actions and use_fire_reset
+        self._rngs = [np.random.default_rng(s) for s in env_seeds(self.seed + 1, self.num_envs)]
+        self._stack = np.zeros((self.num_envs, *OBS_SHAPE), np.uint8)
+        self._lives = np.zeros(self.num_envs, np.int64)
+        self._tracker = EpisodeTracker(self.num_envs)
+        self._screens = np.zeros((self.num_envs, 2, *SCREEN), np.uint8)
+        self._was_reset = False
+
+    def _frame(self, e: int, action: Any) -> float:
+        """Frame skip with a max over the last two screens; pushes the frame, returns reward.
+        A game that ends inside the skip keeps the screens it had (as the C++ env does)."""
+        ale, reward, screens = self._ales[e], 0.0, self._screens[e]
+        for k in range(self.frame_skip):
+            reward += ale.act(action)
+            if ale.game_over():
+                break
+            if k >= self.frame_skip - 2:
+                ale.getScreenGrayscale(screens[k - self.frame_skip + 2])
+        frame = downsample(screens.max(axis=0) if self.frame_skip > 1 else screens[1])
+        self._stack[e] = np.concatenate([self._stack[e, ..., 1:], frame[..., None]], axis=-1)
+        return reward
+
+    def _new_game(self, e: int) -> None:
+        """reset_game, random no-ops, FIRE; the stack is zeros then the first frame."""
+        from ale_py import Action
+
+        ale = self._ales[e]
+        ale.reset_game()
+        for _ in range(int(self._rngs[e].integers(1, self.noop_max + 1)) if self.noop_max else 0):
+            ale.act(Action.NOOP)
+            if ale.game_over():
+                ale.reset_game()
+        if self._fire:
+            ale.act(Action.FIRE)
+        ale.getScreenGrayscale(self._screens[e, 1])
+        self._screens[e, 0] = self._screens[e, 1]
+        self._stack[e] = 0
+        self._stack[e, ..., -1] = downsample(self._screens[e, 1])
+        self._lives[e] = ale.lives()
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """New games everywhere; `seed` re-seeds the no-op generators."""
+        if seed is not None:
+            self._rngs = [np.random.default_rng(s) for s in env_seeds(seed + 1, self.num_envs)]
+        for e in range(self.num_envs):
+            self._new_game(e)
+        self._tracker.reset()
+        self._was_reset = True
+        return self._stack.copy()
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                          dict[str, np.ndarray]]:
+        """Act in every env; returns (obs, reward, terminated, truncated, info) arrays."""
+        if not self._was_reset:
+            raise ValueError("call reset() before step()")
+        a = check_actions(actions, self.num_envs, self.n_actions)
+        first = self._tracker.pending_reset.copy()
+        raw = np.zeros(self.num_envs, np.float32)
+        terminated = np.zeros(self.num_envs, bool)
+        truncated = np.zeros(self.num_envs, bool)
+        game_over = np.zeros(self.num_envs, bool)
+        for e in range(self.num_envs):
+            if first[e]:
+                self._new_game(e)
+                continue
+            ale = self._ales[e]
+            raw[e] = self._frame(e, self._actions[a[e]])
+            lives, over = ale.lives(), ale.game_over()
+            truncated[e] = not over and ale.getEpisodeFrameNumber() >= self.max_episode_frames
+            terminated[e] = over or (self.episodic_life and lives < self._lives[e])
+            game_over[e] = over or truncated[e]
+            self._lives[e] = lives
+        info = self._tracker.update(raw, game_over, first)
+        frames = [ale.getEpisodeFrameNumber() for ale in self._ales]
+        reward = np.clip(raw, -1.0, 1.0) if self.clip_reward else raw
+        info.update(raw_reward=raw, lives=self._lives.astype(np.int32),
+                    episode_frame_number=np.asarray(frames, np.int32))
+        return self._stack.copy(), reward.astype(np.float32), terminated, truncated, info
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything needed to continue these games exactly, as a JSON-able dict."""
+        if not self._was_reset:
+            raise ValueError("call reset() before get_state()")
+        t = self._tracker
+        return {"ale": [_encode(ale.cloneState(include_rng=True)) for ale in self._ales],
+                "rngs": [_encode(r.bit_generator.state) for r in self._rngs],
+                "stack": _encode(self._stack), "lives": self._lives.tolist(),
+                "returns": t.returns.tolist(), "lengths": t.lengths.tolist(),
+                "pending_reset": t.pending_reset.tolist()}
+
+    def set_state(self, state: dict[str, Any]) -> np.ndarray:
+        """Restore `get_state()`'s dict; returns the current observations."""
+        if len(state.get("ale", ())) != self.num_envs:
+            raise ValueError(f"the saved env state holds {len(state.get('ale', ()))} games, "
+                             f"this run has {self.num_envs}; resume with the same --seeds/--envs")
+        for ale, text in zip(self._ales, state["ale"], strict=True):
+            ale.restoreState(_decode(text))
+        for rng, text in zip(self._rngs, state["rngs"], strict=True):
+            rng.bit_generator.state = _decode(text)
+        self._stack = _decode(state["stack"])
+        self._lives = np.asarray(state["lives"], np.int64)
+        self._tracker.returns = np.asarray(state["returns"], np.float64)
+        self._tracker.lengths = np.asarray(state["lengths"], np.int64)
+        self._tracker.pending_reset = np.asarray(state["pending_reset"], bool)
+        self._was_reset = True
+        return self._stack.copy()
+
+    def close(self) -> None:
+        """Release the emulators."""
+        self._ales = []
