@@ -5,8 +5,10 @@ autoreset, `first` / `valid` / `episode_done` flags, raw returns, optional episo
 and the same DeepMind preprocessing, written here in numpy: up to `noop_max` no-op starts,
 FIRE after a reset where the game has it, frame skip with a max over the last two frames,
 84x84 grey by area averaging, a stack of the last 4 frames (zeros before a game's first
-frame, as the vector env does), the minimal action set and a frame limit per game. The frames are close to, not
-byte-equal with, the C++ vector env's, so a run keeps one env kind from start to end.
+frame), the minimal action set and a frame limit per game. With the same seeds and no-op
+starts off it reproduces the C++ vector env step for step (rewards, flags, returns) and its
+frames up to the resize's rounding (tested), except the last frame of a truncated game. The
+no-op counts come from numpy generators, so a run keeps one env kind from start to end.
 
 What it adds: `get_state()` returns every emulator (`cloneState(include_rng=True)`), the
 no-op random generators, the frame stacks and the episode counters as a JSON-able dict,
