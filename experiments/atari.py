@@ -54,6 +54,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=positive, default=5)
     p.add_argument("--eval-max-steps", type=positive,
                    help="agent steps per evaluation episode (default: min(27000, run/4))")
+    p.add_argument("--seed-axis", default="auto", choices=["auto", "vmap", "map"],
+                   help="run the seeds' updates batched (vmap) or one by one (map); auto: "
+                        "map on a CPU for 14+ qubits")
     p.add_argument("--checkpoint-every", type=positive, default=10_000,
                    help="agent steps between checkpoints")
     p.add_argument("--out", type=Path)
@@ -89,7 +92,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
         checkpoint_every_chunks=max(1, args.checkpoint_every // chunk),
         eval_every_frames=args.eval_every, eval_episodes=args.eval_episodes,
         eval_max_steps=args.eval_max_steps or min(27_000, max(500, steps // 4)),
-        tensorboard=not args.no_tensorboard,
+        tensorboard=not args.no_tensorboard, seed_axis=args.seed_axis,
     )
     config.check()
     return config

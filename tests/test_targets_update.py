@@ -232,3 +232,27 @@ def test_grad_clipping_option_builds_and_runs():
     new, metrics = jax.jit(make_update(q_apply, opt, config))(state, _batch(jax.random.key(1)))
     assert float(metrics["grad_norm"]) > 1e-3  # reported before clipping
     assert not _close(new.params, state.params)
+
+
+def test_seed_axis_map_equals_vmap_and_auto_rule():
+    from qrl.train.seed_axis import over_seeds, resolve_seed_axis
+
+    seeds = 3
+    config = DDQNConfig(target_period=5)
+    opt = make_optimizer(config)
+    update = make_update(q_apply, opt, config)
+    params = jax.vmap(_params)(jax.random.split(jax.random.key(0), seeds))
+    batches = jax.vmap(_batch)(jax.random.split(jax.random.key(1), seeds))
+    states = jax.vmap(init_train_state, (0, None))(params, opt)
+    by_vmap, m_vmap = jax.jit(over_seeds(update, "vmap"))(states, batches)
+    by_map, m_map = jax.jit(over_seeds(update, "map"))(states, batches)
+    assert _close(by_vmap.params, by_map.params)
+    np.testing.assert_allclose(m_vmap["loss"], m_map["loss"], rtol=1e-5)
+    assert not np.allclose(by_map.params["w"][0], by_map.params["w"][1])  # seeds differ
+    assert resolve_seed_axis("auto", 15, "cpu") == "map"
+    assert resolve_seed_axis("auto", 10, "cpu") == "vmap"
+    assert resolve_seed_axis("auto", None, "cpu") == "vmap"
+    assert resolve_seed_axis("auto", 15, "gpu") == "vmap"
+    assert resolve_seed_axis("vmap", 15, "cpu") == "vmap"
+    with pytest.raises(ValueError, match="seed axis"):
+        resolve_seed_axis("pmap", 5)

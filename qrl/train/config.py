@@ -10,6 +10,7 @@ from typing import Any
 
 from qrl.agents.config import DDQNConfig
 from qrl.models.qnetwork import ModelConfig
+from qrl.train.seed_axis import SEED_AXES
 
 BACKENDS = ("jax", "atari", "gymnasium")
 ATARI_ENVS = ("vector", "python")
@@ -45,6 +46,7 @@ class RunConfig:
     eval_max_steps: int = 27_000  # agent steps per evaluation episode at most
     checkpoint_every_chunks: int = 10
     tensorboard: bool = True
+    seed_axis: str = "auto"       # "auto" | "vmap" | "map": how updates run seeds (seed_axis.py)
 
     @property
     def variant(self) -> str:
@@ -87,6 +89,9 @@ class RunConfig:
         if self.env.atari_env not in ATARI_ENVS:
             raise ValueError(f"unknown --atari-env {self.env.atari_env!r}; valid: "
                              f"{', '.join(ATARI_ENVS)}")
+        if self.seed_axis not in SEED_AXES:
+            raise ValueError(f"unknown --seed-axis {self.seed_axis!r}; valid: "
+                             f"{', '.join(SEED_AXES)}")
         if self.env.num_envs < 1:
             raise ValueError(f"--envs must be at least 1, got {self.env.num_envs}")
         if self.chunk_steps < 1 or self.checkpoint_every_chunks < 1:
