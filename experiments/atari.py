@@ -54,9 +54,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=positive, default=5)
     p.add_argument("--eval-max-steps", type=positive,
                    help="agent steps per evaluation episode (default: min(27000, run/4))")
-    p.add_argument("--seed-axis", default="auto", choices=["auto", "vmap", "map"],
-                   help="run the seeds' updates batched (vmap) or one by one (map); auto: "
-                        "map on a CPU for 14+ qubits")
+    p.add_argument("--seed-axis", default="auto", choices=["auto", "vmap", "map", "unroll"],
+                   help="run the seeds' updates batched (vmap) or one by one (map: in a loop, "
+                        "unroll: unrolled); auto: on a CPU map for 14+ qubits, unroll for "
+                        "conv networks, else vmap")
     p.add_argument("--checkpoint-every", type=positive, default=10_000,
                    help="agent steps between checkpoints")
     p.add_argument("--out", type=Path)

@@ -245,14 +245,19 @@ def test_seed_axis_map_equals_vmap_and_auto_rule():
     batches = jax.vmap(_batch)(jax.random.split(jax.random.key(1), seeds))
     states = jax.vmap(init_train_state, (0, None))(params, opt)
     by_vmap, m_vmap = jax.jit(over_seeds(update, "vmap"))(states, batches)
-    by_map, m_map = jax.jit(over_seeds(update, "map"))(states, batches)
-    assert _close(by_vmap.params, by_map.params)
-    np.testing.assert_allclose(m_vmap["loss"], m_map["loss"], rtol=1e-5)
-    assert not np.allclose(by_map.params["w"][0], by_map.params["w"][1])  # seeds differ
-    assert resolve_seed_axis("auto", 15, "cpu") == "map"
-    assert resolve_seed_axis("auto", 10, "cpu") == "vmap"
-    assert resolve_seed_axis("auto", None, "cpu") == "vmap"
-    assert resolve_seed_axis("auto", 15, "gpu") == "vmap"
-    assert resolve_seed_axis("vmap", 15, "cpu") == "vmap"
+    for mode in ("map", "unroll"):
+        other, m_other = jax.jit(over_seeds(update, mode))(states, batches)
+        assert _close(by_vmap.params, other.params)
+        np.testing.assert_allclose(m_vmap["loss"], m_other["loss"], rtol=1e-5)
+        assert not np.allclose(other.params["w"][0], other.params["w"][1])  # seeds differ
+    assert resolve_seed_axis("auto", "D15Q", backend="cpu") == "map"
+    assert resolve_seed_axis("auto", "C15D", backend="cpu") == "map"
+    assert resolve_seed_axis("auto", "D5Q", qubits=14, backend="cpu") == "map"
+    assert resolve_seed_axis("auto", "D10Q", backend="cpu") == "vmap"
+    assert resolve_seed_axis("auto", "C10Q", backend="cpu") == "unroll"
+    assert resolve_seed_axis("auto", "classical", backend="cpu") == "unroll"
+    assert resolve_seed_axis("auto", "classical-small", backend="cpu") == "vmap"
+    assert resolve_seed_axis("auto", "D15Q", backend="gpu") == "vmap"
+    assert resolve_seed_axis("vmap", "D15Q", backend="cpu") == "vmap"
     with pytest.raises(ValueError, match="seed axis"):
-        resolve_seed_axis("pmap", 5)
+        resolve_seed_axis("pmap", "D5Q")

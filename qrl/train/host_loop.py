@@ -24,7 +24,7 @@ from qrl.train.bookkeeping import RunBook
 from qrl.train.config import RunConfig
 from qrl.train.control import Interrupted, stop_on_signals
 from qrl.train.jax_loop import seed_keys
-from qrl.train.seed_axis import model_qubits, over_seeds, resolve_seed_axis
+from qrl.train.seed_axis import over_seeds, resolve_seed_axis
 from qrl.train.sharding import shard_seeds
 
 
@@ -155,7 +155,8 @@ class HostTrainer:
         self.init = jax.jit(jax.vmap(init))
         self._act = jax.jit(jax.vmap(act))
         self.store = jax.jit(jax.vmap(store), donate_argnums=0)
-        self.seed_axis = resolve_seed_axis(config.seed_axis, model_qubits(config.model))
+        self.seed_axis = resolve_seed_axis(config.seed_axis, config.model.variant,
+                                           config.model.qubits)
         self._learn = jax.jit(over_seeds(learn, self.seed_axis), donate_argnums=(0, 1))
         self.close_stream = jax.jit(jax.vmap(close_stream))
 

@@ -1,10 +1,15 @@
-"""How a jitted step runs a run's seeds: batched (`vmap`) or one after another (`lax.map`).
+"""How a jitted update runs a run's seeds: batched (`vmap`), one after another in an XLA
+loop (`map`, i.e. `lax.map`), or one after another unrolled (`unroll`).
 
-`vmap` batches the seeds' work into larger ops, which is what small circuits, classical
-networks and GPUs want. On a CPU, 15-qubit seeds are better run one after another: five
-seeds' batches of 2^15-amplitude states spill the caches, and `lax.map` made a 5-seed
-D15Q update 1.45x faster (2 seeds: 1.1x), while it made D10Q's 1.1x slower. `auto` picks
-`map` on a CPU for circuits of 14 qubits or more, `vmap` otherwise.
+`vmap` batches the seeds' work into larger ops: what GPUs, small circuits and dense
+encoders want. On a CPU two cases run better seed by seed (ratios of the DDQN update,
+batch 32, 5 seeds, measured side by side in one process on the 2-core CPU):
+- circuits of 14+ qubits: five seeds' batches of 2^15-amplitude states spill the caches;
+  `map` was 1.45x faster than `vmap` for D15Q (`unroll` 1.3x, with a longer compile);
+- conv networks: XLA's CPU convolutions are slow when vmapped over seeds (a grouped
+  convolution) and slower still inside a loop, so `unroll` was 1.55x faster than `vmap`
+  for `classical` (`map` 4x slower) and 1.3x for C10Q.
+`auto` applies these rules on a CPU and uses `vmap` elsewhere.
 """
 
 from __future__ import annotations
@@ -12,28 +17,31 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import jax
+import jax.numpy as jnp
 
 from qrl.models.variants import parse_variant
 
-SEED_AXES = ("auto", "vmap", "map")
+SEED_AXES = ("auto", "vmap", "map", "unroll")
 MAP_FROM_QUBITS = 14
+CONV_NETWORKS = ("classical", "nature", "minatar")
 
 
-def resolve_seed_axis(mode: str, model_qubits: int | None, backend: str | None = None) -> str:
-    """'vmap' or 'map' for a requested mode, the circuit's qubit count and the JAX backend."""
+def resolve_seed_axis(mode: str, variant: str, qubits: int | None = None,
+                      backend: str | None = None) -> str:
+    """'vmap', 'map' or 'unroll' for a requested mode, a model variant (its qubit count
+    overridden by `qubits`) and the JAX backend (default: the current one)."""
     if mode not in SEED_AXES:
         raise ValueError(f"unknown seed axis {mode!r}; valid: {', '.join(SEED_AXES)}")
     if mode != "auto":
         return mode
-    backend = backend or jax.default_backend()
-    big = model_qubits is not None and model_qubits >= MAP_FROM_QUBITS
-    return "map" if backend == "cpu" and big else "vmap"
-
-
-def model_qubits(model) -> int | None:
-    """The circuit's qubit count of a ModelConfig (None for classical networks)."""
-    variant = parse_variant(model.variant)
-    return (model.qubits or variant.qubits) if variant.hybrid else None
+    if (backend or jax.default_backend()) != "cpu":
+        return "vmap"
+    v = parse_variant(variant)
+    if v.hybrid and (qubits or v.qubits) >= MAP_FROM_QUBITS:
+        return "map"
+    if v.encoder == "conv" or v.name in CONV_NETWORKS:
+        return "unroll"
+    return "vmap"
 
 
 def over_seeds(fn: Callable, mode: str) -> Callable:
@@ -42,4 +50,10 @@ def over_seeds(fn: Callable, mode: str) -> Callable:
         return jax.vmap(fn)
     if mode == "map":
         return lambda *args: jax.lax.map(lambda a: fn(*a), args)
-    raise ValueError(f"seed axis must be 'vmap' or 'map' here, got {mode!r}")
+    if mode == "unroll":
+        def unrolled(*args):
+            seeds = jax.tree.leaves(args)[0].shape[0]
+            outs = [fn(*jax.tree.map(lambda x, k=k: x[k], args)) for k in range(seeds)]
+            return jax.tree.map(lambda *xs: jnp.stack(xs), *outs)
+        return unrolled
+    raise ValueError(f"seed axis must be vmap, map or unroll here, got {mode!r}")
