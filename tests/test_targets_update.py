@@ -166,14 +166,19 @@ def test_truncated_bootstraps_in_update(target):
     assert float(metrics["target_mean"]) == pytest.approx(1.0)
 
 
-def test_vmapped_update_over_seeds():
-    seeds = 3
+def _seeded(seeds):
+    """An update function and `seeds` seeds' parameters, train states and batches."""
     config = DDQNConfig(target_period=5)
     opt = make_optimizer(config)
     update = make_update(q_apply, opt, config)
     params = jax.vmap(_params)(jax.random.split(jax.random.key(0), seeds))
     batches = jax.vmap(_batch)(jax.random.split(jax.random.key(1), seeds))
-    states = jax.vmap(init_train_state, (0, None))(params, opt)
+    return update, params, jax.vmap(init_train_state, (0, None))(params, opt), batches
+
+
+def test_vmapped_update_over_seeds():
+    seeds = 3
+    update, params, states, batches = _seeded(seeds)
     new, metrics = jax.jit(jax.vmap(update))(states, batches)
     assert metrics["loss"].shape == (seeds,)
     w0, w1 = np.asarray(params["w"]), np.asarray(new.params["w"])
@@ -237,13 +242,7 @@ def test_grad_clipping_option_builds_and_runs():
 def test_seed_axis_map_equals_vmap_and_auto_rule():
     from qrl.train.seed_axis import over_seeds, resolve_seed_axis
 
-    seeds = 3
-    config = DDQNConfig(target_period=5)
-    opt = make_optimizer(config)
-    update = make_update(q_apply, opt, config)
-    params = jax.vmap(_params)(jax.random.split(jax.random.key(0), seeds))
-    batches = jax.vmap(_batch)(jax.random.split(jax.random.key(1), seeds))
-    states = jax.vmap(init_train_state, (0, None))(params, opt)
+    update, _, states, batches = _seeded(3)
     by_vmap, m_vmap = jax.jit(over_seeds(update, "vmap"))(states, batches)
     for mode in ("map", "unroll"):
         other, m_other = jax.jit(over_seeds(update, mode))(states, batches)

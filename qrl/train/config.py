@@ -46,7 +46,7 @@ class RunConfig:
     eval_max_steps: int = 27_000  # agent steps per evaluation episode at most
     checkpoint_every_chunks: int = 10
     tensorboard: bool = True
-    seed_axis: str = "auto"       # auto | vmap | map | unroll: how updates run seeds (seed_axis.py)
+    seed_axis: str = "auto"       # auto | vmap | map | unroll: host-loop updates (seed_axis.py)
 
     @property
     def variant(self) -> str:
