@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from qrl.quantum import build_circuit, compile_circuit
@@ -77,6 +77,7 @@ def test_random_circuit_complex128_and_finite_difference():
 @settings(max_examples=4, deadline=None)
 @given(n=st.integers(1, 4), n_gates=st.integers(1, 10), repeats=st.integers(1, 3),
        seed=st.integers(0, 10_000))
+@example(n=2, n_gates=1, repeats=1, seed=160)  # its input block has no parametric gate
 def test_random_circuits_property(n, n_gates, repeats, seed):
     circuit = random_circuit(n, n_gates, repeats, seed, n_readouts=2 if n > 1 else 1)
     inputs, weights = values(circuit, 2, seed)
@@ -89,6 +90,20 @@ def test_random_circuits_property(n, n_gates, repeats, seed):
     _, ref = cirq_reference(circuit, np.asarray(inputs[0]), np.asarray(weights))
     out = compile_circuit(circuit)(inputs[:1], weights)[0]
     np.testing.assert_allclose(np.asarray(out), ref, atol=5e-5)
+
+
+@pytest.mark.parametrize("n", [2, 8])  # pairs and blocks engines
+def test_circuit_without_inputs_keeps_the_batch(n):
+    """No layer reads inputs (every layer shared by the batch): readouts still [B, R]."""
+    seed = next(s for s in range(500) if random_circuit(n, 1, 1, s).n_inputs == 0)
+    circuit = random_circuit(n, 1, 1, seed)
+    inputs, weights = values(circuit, 3, seed)
+    out = compile_circuit(circuit, "adjoint")(inputs, weights)
+    assert out.shape == (3, circuit.n_readouts)
+    np.testing.assert_allclose(out, compile_circuit(circuit, "backprop")(inputs, weights),
+                               atol=1e-5)
+    grads = all_grads(circuit, inputs, weights)
+    np.testing.assert_allclose(grads["adjoint"][1], grads["backprop"][1], atol=2e-4)
 
 
 def test_gradients_under_vmap_over_seeds():

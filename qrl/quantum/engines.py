@@ -77,6 +77,8 @@ def batched_readouts(circuit: Circuit, diff: str, dtype, fuse: bool = True,
             ops.run(split_layer_angles(layers, n_in, i, w)))
         return jax.vmap(single, in_axes=(0, None))
     shared = tuple(not lp.reads_inputs(n_in) for lp in layers)
+    if shared and all(shared):  # no layer reads inputs: the first carries the batch axis
+        shared = (False, *shared[1:])
     core = adjoint_readouts(ops, shared)
 
     def run(inputs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:
