@@ -19,7 +19,8 @@ from experiments._cli import Parser, guarded, positive, print_config
 from qrl.agents.config import DDQNConfig
 from qrl.models.qnetwork import ModelConfig, make_q_network
 from qrl.models.variants import parse_variant
-from qrl.train.config import EnvConfig, RunConfig
+from qrl.train.config import ATARI_ENVS, EnvConfig, RunConfig
+from qrl.train.seed_axis import SEED_AXES
 
 ATARI_OBS = (84, 84, 4)
 
@@ -36,7 +37,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=positive, default=10_000_000, help="emulator frames/seed")
     p.add_argument("--envs", type=positive, default=1, help="parallel games per seed")
     p.add_argument("--sticky", type=float, default=0.0, help="repeat-action probability")
-    p.add_argument("--atari-env", default="vector", choices=["vector", "python"],
+    p.add_argument("--atari-env", default="vector", choices=ATARI_ENVS,
                    help="vector: ale-py's C++ env (fastest); python: one emulator per game, "
                         "checkpointed, so --resume continues the games exactly")
     p.add_argument("--protocol", default="paper", choices=["paper", "released"],
@@ -54,7 +55,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=positive, default=5)
     p.add_argument("--eval-max-steps", type=positive,
                    help="agent steps per evaluation episode (default: min(27000, run/4))")
-    p.add_argument("--seed-axis", default="auto", choices=["auto", "vmap", "map", "unroll"],
+    p.add_argument("--seed-axis", default="auto", choices=SEED_AXES,
                    help="run the seeds' updates batched (vmap) or one by one (map: in a loop, "
                         "unroll: unrolled); auto: on a CPU map for 14+ qubits, unroll for "
                         "conv networks, else vmap")

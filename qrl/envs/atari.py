@@ -187,6 +187,17 @@ class EpisodeTracker:
         self.pending_reset = done.copy()
         return out
 
+    def state(self) -> dict[str, list]:
+        """The running counters as JSON-able lists."""
+        return {"returns": self.returns.tolist(), "lengths": self.lengths.tolist(),
+                "pending_reset": self.pending_reset.tolist()}
+
+    def restore(self, state: dict[str, list]) -> None:
+        """Put back `state()`'s counters."""
+        self.returns = np.asarray(state["returns"], np.float64)
+        self.lengths = np.asarray(state["lengths"], np.int64)
+        self.pending_reset = np.asarray(state["pending_reset"], bool)
+
 
 def check_actions(actions: Any, num_envs: int, n: int) -> np.ndarray:
     """Validate a batch of discrete actions and return it as int32."""
@@ -199,6 +210,28 @@ def check_actions(actions: Any, num_envs: int, n: int) -> np.ndarray:
     if a.size and (a.min() < 0 or a.max() >= n):
         raise ValueError(f"actions must lie in [0, {n}), got values in [{a.min()}, {a.max()}]")
     return a.astype(np.int32)
+
+
+def check_game_options(num_envs: Any, sticky: float, frame_skip: int, noop_max: int,
+                       max_episode_frames: int) -> None:
+    """One-line errors for impossible Atari env options (shared by both env kinds)."""
+    if not isinstance(num_envs, int | np.integer) or num_envs < 1:
+        raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+    if not 0.0 <= float(sticky) <= 1.0:
+        raise ValueError(f"sticky (repeat-action probability) must be in [0, 1], got {sticky}")
+    if frame_skip < 1 or noop_max < 0 or max_episode_frames < 1:
+        raise ValueError("frame_skip and max_episode_frames must be >= 1, noop_max >= 0")
+
+
+def step_info(tracker: EpisodeTracker, raw: np.ndarray, game_over: np.ndarray,
+              first: np.ndarray, lives: np.ndarray, frames: np.ndarray,
+              clip_reward: bool) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """A step's (possibly clipped) float32 rewards and its info dict (both env kinds)."""
+    info = tracker.update(raw, game_over, first)
+    info.update(raw_reward=raw, lives=np.asarray(lives).astype(np.int32),
+                episode_frame_number=np.asarray(frames).astype(np.int32))
+    reward = np.clip(raw, -1.0, 1.0) if clip_reward else raw
+    return reward.astype(np.float32), info
 
 
 class ClosingEnv:
@@ -233,14 +266,9 @@ class AtariVecEnv(ClosingEnv):
         num_threads: int = 0,
     ) -> None:
         """Build the vector env; call `reset()` before the first `step`."""
-        if not isinstance(num_envs, int | np.integer) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if not 0.0 <= float(sticky) <= 1.0:
-            raise ValueError(f"sticky (repeat-action probability) must be in [0, 1], got {sticky}")
-        if frame_skip < 1 or noop_max < 0 or max_episode_frames < 1 or num_threads < 0:
-            raise ValueError(
-                "frame_skip and max_episode_frames must be >= 1, noop_max and num_threads >= 0"
-            )
+        check_game_options(num_envs, sticky, frame_skip, noop_max, max_episode_frames)
+        if num_threads < 0:
+            raise ValueError(f"num_threads must be >= 0, got {num_threads}")
         from ale_py.vector_env import AtariVectorEnv
 
         self.game = game
@@ -306,15 +334,10 @@ class AtariVecEnv(ClosingEnv):
             game_over = truncated | (terminated & ((lives == 0) | (lives >= self._lives)))
         else:
             game_over = terminated | truncated
-        info = self._tracker.update(raw, game_over, first)
+        reward, info = step_info(self._tracker, raw, game_over, first, lives, frames,
+                                 self.clip_reward)
         self._lives, self._frames = lives, frames
-        reward = np.clip(raw, -1.0, 1.0) if self.clip_reward else raw
-        info.update(
-            raw_reward=raw,
-            lives=lives.astype(np.int32),
-            episode_frame_number=frames.astype(np.int32),
-        )
-        return _channels_last(obs), reward.astype(np.float32), terminated, truncated, info
+        return _channels_last(obs), reward, terminated, truncated, info
 
     def close(self) -> None:
         """Release the emulators."""

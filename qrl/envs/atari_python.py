@@ -30,7 +30,9 @@ from qrl.envs.atari import (
     _rom_path,
     check_actions,
     check_game,
+    check_game_options,
     env_seeds,
+    step_info,
 )
 
 SCREEN = (210, 160)
@@ -72,12 +74,7 @@ class AtariPyEnv(ClosingEnv):
                  clip_reward: bool = True, episodic_life: bool = False, noop_max: int = 30,
                  frame_skip: int = 4, max_episode_frames: int = 108_000,
                  use_fire_reset: bool = True) -> None:
-        if not isinstance(num_envs, int | np.integer) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if not 0.0 <= float(sticky) <= 1.0:
-            raise ValueError(f"sticky (repeat-action probability) must be in [0, 1], got {sticky}")
-        if frame_skip < 1 or noop_max < 0 or max_episode_frames < 1:
-            raise ValueError("frame_skip and max_episode_frames must be >= 1, noop_max >= 0")
+        check_game_options(num_envs, sticky, frame_skip, noop_max, max_episode_frames)
         import ale_py
 
         self.game, self.rom = game, check_game(game)
@@ -169,23 +166,19 @@ class AtariPyEnv(ClosingEnv):
             terminated[e] = over or (self.episodic_life and lives < self._lives[e])
             game_over[e] = over or truncated[e]
             self._lives[e] = lives
-        info = self._tracker.update(raw, game_over, first)
         frames = [ale.getEpisodeFrameNumber() for ale in self._ales]
-        reward = np.clip(raw, -1.0, 1.0) if self.clip_reward else raw
-        info.update(raw_reward=raw, lives=self._lives.astype(np.int32),
-                    episode_frame_number=np.asarray(frames, np.int32))
-        return self._stack.copy(), reward.astype(np.float32), terminated, truncated, info
+        reward, info = step_info(self._tracker, raw, game_over, first, self._lives, frames,
+                                 self.clip_reward)
+        return self._stack.copy(), reward, terminated, truncated, info
 
     def get_state(self) -> dict[str, Any]:
         """Everything needed to continue these games exactly, as a JSON-able dict."""
         if not self._was_reset:
             raise ValueError("call reset() before get_state()")
-        t = self._tracker
         return {"ale": [_encode(ale.cloneState(include_rng=True)) for ale in self._ales],
                 "rngs": [_encode(r.bit_generator.state) for r in self._rngs],
                 "stack": _encode(self._stack), "lives": self._lives.tolist(),
-                "returns": t.returns.tolist(), "lengths": t.lengths.tolist(),
-                "pending_reset": t.pending_reset.tolist()}
+                "tracker": self._tracker.state()}
 
     def set_state(self, state: dict[str, Any]) -> np.ndarray:
         """Restore `get_state()`'s dict; returns the current observations."""
@@ -198,9 +191,7 @@ class AtariPyEnv(ClosingEnv):
             rng.bit_generator.state = _decode(text)
         self._stack = _decode(state["stack"])
         self._lives = np.asarray(state["lives"], np.int64)
-        self._tracker.returns = np.asarray(state["returns"], np.float64)
-        self._tracker.lengths = np.asarray(state["lengths"], np.int64)
-        self._tracker.pending_reset = np.asarray(state["pending_reset"], bool)
+        self._tracker.restore(state["tracker"])
         self._was_reset = True
         return self._stack.copy()
 
