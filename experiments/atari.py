@@ -61,6 +61,8 @@ def parser() -> argparse.ArgumentParser:
                         "conv networks, else vmap")
     p.add_argument("--checkpoint-every", type=positive, default=10_000,
                    help="agent steps between checkpoints")
+    p.add_argument("--checkpoint-minutes", type=float, default=15.0,
+                   help="also checkpoint after this many minutes of wall time (0: off)")
     p.add_argument("--out", type=Path)
     p.add_argument("--resume", type=Path, help="continue the run in this folder")
     p.add_argument("--dry-run", action="store_true", help="build the model, print its sizes")
@@ -92,6 +94,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
         model=model_config(args), agent=agent, seeds=args.seeds, seed=args.seed,
         total_frames=args.frames, chunk_steps=chunk,
         checkpoint_every_chunks=max(1, args.checkpoint_every // chunk),
+        checkpoint_minutes=args.checkpoint_minutes,
         eval_every_frames=args.eval_every, eval_episodes=args.eval_episodes,
         eval_max_steps=args.eval_max_steps or min(27_000, max(500, steps // 4)),
         tensorboard=not args.no_tensorboard, seed_axis=args.seed_axis,

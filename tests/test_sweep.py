@@ -231,3 +231,28 @@ def test_ray_missing_is_one_clear_error(tmp_path, monkeypatch, capsys):
                            "--ray-address", "auto"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "qrl[cluster]" in err[0]
+
+
+def test_job_env_splits_the_cpu_between_parallel_jobs(monkeypatch):
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    assert local.job_env(1, None, cores=2) is None
+    two = local.job_env(2, None, cores=2)
+    assert local.ONE_THREAD_XLA_FLAGS in two["XLA_FLAGS"]
+    assert "XLA_FLAGS" not in local.job_env(2, None, cores=8)  # enough cores to share
+    assert "XLA_FLAGS" not in local.job_env(2, "0", cores=2)   # GPU jobs keep their threads
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")
+    assert local.job_env(2, None, cores=2)["XLA_FLAGS"] == "--xla_cpu_multi_thread_eigen=true"
+
+
+def test_finished_jobs_count_before_the_running_ones(tmp_path, fake_template, monkeypatch):
+    """Skipped jobs are settled before any job starts (the bar counts them at once)."""
+    jobs = plan.make_plan("smoke", only="D5Q,D10Q", games="pong")
+    write_run(tmp_path / "D10Q-pong", "D10Q", "pong")  # finished, last in plan order
+    seen = []
+    show = local.show_progress
+    monkeypatch.setattr(local, "show_progress", lambda bar, results, *a: (
+        seen.append(sorted(results)), show(bar, results, *a)))
+    results = local.run_local(jobs, tmp_path, local.template_command(fake_template("none")),
+                              parallel=1, progress=False)
+    assert seen[0] == ["D10Q-pong"]
+    assert [r.outcome for r in results] == ["finished", "skipped"]

@@ -239,3 +239,31 @@ def test_sigint_checkpoints_and_resume_finishes(tmp_path):
     done = cli("experiments.cartpole", "--resume", str(out), "--no-tensorboard")
     assert done.returncode == 0, done.stderr[-1000:]
     assert json.loads((out / "results.json").read_text())["finished"]
+
+
+def test_save_timer_is_due_after_its_minutes():
+    from qrl.train.control import SaveTimer
+
+    now = [0.0]
+    timer = SaveTimer(2.0, clock=lambda: now[0])
+    now[0] = 119.0
+    assert not timer.due()
+    now[0] = 120.0
+    assert timer.due()
+    timer.saved()
+    assert not timer.due()
+    assert not SaveTimer(0.0, clock=lambda: 1e9).due()
+
+
+@pytest.mark.parametrize("minutes,saved", [(0.0, [6]), (1e-9, [1, 2, 3, 4, 5, 6])])
+def test_wall_time_checkpoints(tmp_path, monkeypatch, minutes, saved):
+    """checkpoint_minutes saves between the step-count checkpoints (here: after every
+    chunk), so a run killed without a signal loses at most that much wall time."""
+    from qrl.train.bookkeeping import RunBook
+
+    steps = []
+    save = RunBook.save
+    monkeypatch.setattr(RunBook, "save", lambda self, step, *a: (steps.append(step),
+                                                                save(self, step, *a)))
+    run(cartpole_config(checkpoint_every_chunks=100, checkpoint_minutes=minutes), tmp_path)
+    assert steps == saved

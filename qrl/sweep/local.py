@@ -25,6 +25,7 @@ CommandFn = Callable[[Job, Path, bool], list[str]]
 LOG_NAME = "job.log"
 STALE_NAMES = ("config.json", "results.json", "metrics", "checkpoints", "tb")
 POLL_S = 15.0
+ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 BAR_FORMAT = "{l_bar}{bar}| {n:.2f}/{total} jobs [{elapsed}<{remaining}{postfix}]"
 TEMPLATE_FIELDS = ("python", "module", "variant", "game", "seeds", "frames", "out", "mode", "args")
 
@@ -96,13 +97,18 @@ def set_aside(out: Path) -> list[str]:
     return moved
 
 
+def skipped(job: Job, out: Path) -> JobResult:
+    """The result of a job found finished."""
+    return JobResult(job, out, "skip", "skipped", message="already finished")
+
+
 def execute_job(job: Job, out: Path, command: CommandFn | None = None,
                 env: Mapping[str, str] | None = None) -> JobResult:
     """Run one job to completion (or skip it), its output appended to `out/job.log`."""
     out = Path(out)
     action = job_action(job, out)
     if action == "skip":
-        return JobResult(job, out, action, "skipped", message="already finished")
+        return skipped(job, out)
     argv = (command or default_command)(job, out, action == "resume")
     out.mkdir(parents=True, exist_ok=True)
     log = out / LOG_NAME
@@ -133,13 +139,20 @@ def execute_job(job: Job, out: Path, command: CommandFn | None = None,
                      f"exit {rc}; see {log}" + (f": {tail}" if tail else ""))
 
 
-def job_env(parallel: int, device: str | None) -> dict[str, str] | None:
-    """The job's environment: one GPU per job if given, no JAX preallocation when sharing."""
+def job_env(parallel: int, device: str | None,
+            cores: int | None = None) -> dict[str, str] | None:
+    """The job's environment: one GPU per job if given, no JAX preallocation when sharing,
+    and single-threaded XLA when CPU-only jobs are at least as many as the cores (two
+    one-thread 15-qubit jobs on 2 cores did 1.18x the frames of one two-thread job)."""
     if parallel <= 1 and device is None:
         return None
     env = dict(os.environ)
     if parallel > 1:
         env.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+        flags = env.get("XLA_FLAGS", "")
+        if (device is None and parallel >= (cores or os.cpu_count() or 1)
+                and "multi_thread_eigen" not in flags and "intra_op" not in flags):
+            env["XLA_FLAGS"] = f"{flags} {ONE_THREAD_XLA_FLAGS}".strip()
     if device is not None:
         env["CUDA_VISIBLE_DEVICES"] = device
     return env
@@ -170,11 +183,13 @@ def run_local(jobs: Sequence[Job], out_root: str | Path, command: CommandFn | No
         finally:
             slots.put(device)
 
-    results: dict[str, JobResult] = {}
+    results = {job.name: skipped(job, out_root / job.name) for job in jobs
+               if job_action(job, out_root / job.name) == "skip"}
     with tqdm(total=len(jobs), desc="sweep", unit="job", disable=not progress, file=sys.stderr,
               bar_format=BAR_FORMAT) as bar, ThreadPoolExecutor(parallel) as pool:
-        futures = {pool.submit(one, job): job for job in jobs}
+        futures = {pool.submit(one, job): job for job in jobs if job.name not in results}
         pending = set(futures)
+        show_progress(bar, results, [], out_root)
         while pending:
             done, pending = wait(pending, timeout=poll_s, return_when=FIRST_COMPLETED)
             for future in done:

@@ -45,6 +45,7 @@ class RunConfig:
     eval_episodes: int = 10
     eval_max_steps: int = 27_000  # agent steps per evaluation episode at most
     checkpoint_every_chunks: int = 10
+    checkpoint_minutes: float = 15.0  # also checkpoint after this much wall time (0: off)
     tensorboard: bool = True
     seed_axis: str = "auto"       # auto | vmap | map | unroll: host-loop updates (seed_axis.py)
 
@@ -96,3 +97,5 @@ class RunConfig:
             raise ValueError(f"--envs must be at least 1, got {self.env.num_envs}")
         if self.chunk_steps < 1 or self.checkpoint_every_chunks < 1:
             raise ValueError("chunk_steps and checkpoint_every_chunks must be positive")
+        if self.checkpoint_minutes < 0:
+            raise ValueError(f"--checkpoint-minutes must be >= 0, got {self.checkpoint_minutes}")

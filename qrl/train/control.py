@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
+from collections.abc import Callable
 from contextlib import contextmanager
 
 from tqdm import tqdm
@@ -25,6 +27,21 @@ class StopFlag:
 
     def __bool__(self) -> bool:
         return self.signal is not None
+
+
+class SaveTimer:
+    """Due once `minutes` of wall time have passed since the last save (never if <= 0), so
+    a run killed without warning loses at most that much."""
+
+    def __init__(self, minutes: float, clock: Callable[[], float] = time.monotonic) -> None:
+        self.seconds, self.clock = 60.0 * minutes, clock
+        self.last = clock()
+
+    def due(self) -> bool:
+        return self.seconds > 0 and self.clock() - self.last >= self.seconds
+
+    def saved(self) -> None:
+        self.last = self.clock()
 
 
 @contextmanager
