@@ -256,3 +256,27 @@ def test_finished_jobs_count_before_the_running_ones(tmp_path, fake_template, mo
                               parallel=1, progress=False)
     assert seen[0] == ["D10Q-pong"]
     assert [r.outcome for r in results] == ["finished", "skipped"]
+
+
+def test_a_sweeps_last_job_gets_the_whole_cpu(tmp_path, monkeypatch):
+    """Jobs that share the CPU run single-threaded; one left alone keeps every thread."""
+    import threading
+
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    monkeypatch.setattr(local.os, "cpu_count", lambda: 2)
+    envs, both_running = {}, threading.Barrier(2, timeout=30)
+
+    def fake_execute(job, out, command, env):
+        envs[job.name] = (env or {}).get("XLA_FLAGS", "")
+        if len(jobs) == 2:
+            both_running.wait()
+        return local.JobResult(job, out, "start", "finished", 0)
+
+    monkeypatch.setattr(local, "execute_job", fake_execute)
+    for jobs in (plan.make_plan("smoke", only="D5Q,D10Q", games="pong"),
+                 plan.make_plan("smoke", only="D5Q", games="pong")):
+        envs.clear()
+        local.run_local(jobs, tmp_path, parallel=2, progress=False)
+        assert set(envs) == {j.name for j in jobs}
+        alone = len(jobs) == 1
+        assert all((local.ONE_THREAD_XLA_FLAGS in f) != alone for f in envs.values())

@@ -176,15 +176,18 @@ def run_local(jobs: Sequence[Job], out_root: str | Path, command: CommandFn | No
     for k in range(parallel):
         slots.put(devices[k % len(devices)] if devices else None)
 
-    def one(job: Job) -> JobResult:
-        device = slots.get()
-        try:
-            return execute_job(job, out_root / job.name, command, job_env(parallel, device))
-        finally:
-            slots.put(device)
-
     results = {job.name: skipped(job, out_root / job.name) for job in jobs
                if job_action(job, out_root / job.name) == "skip"}
+    unfinished = [len(jobs) - len(results)]  # started or waiting
+
+    def one(job: Job) -> JobResult:
+        device = slots.get()
+        try:  # the last jobs of a sweep share the machine with fewer others
+            env = job_env(min(parallel, unfinished[0]), device)
+            return execute_job(job, out_root / job.name, command, env)
+        finally:
+            unfinished[0] -= 1
+            slots.put(device)
     with tqdm(total=len(jobs), desc="sweep", unit="job", disable=not progress, file=sys.stderr,
               bar_format=BAR_FORMAT) as bar, ThreadPoolExecutor(parallel) as pool:
         futures = {pool.submit(one, job): job for job in jobs if job.name not in results}
