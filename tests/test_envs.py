@@ -294,6 +294,31 @@ def test_jax_env_unknown_name():
 # ----------------------------------------------------------------------------- gymnasium
 
 
+def test_gymnasium_cartpole_state_round_trip_continues_exactly():
+    """get_state -> JSON -> set_state in a fresh env (other seed): the same steps follow,
+    through terminations, truncations and next-step resets."""
+    import json
+
+    acts = np.random.default_rng(0).integers(0, 2, (200, 3))
+    with (gymnasium_cartpole.make_cartpole(3, seed=1, max_episode_steps=30) as a,
+          gymnasium_cartpole.make_cartpole(3, seed=99, max_episode_steps=30) as b):
+        a.reset()
+        for t in range(57):
+            last = a.step(acts[t])[0]
+        np.testing.assert_array_equal(b.set_state(json.loads(json.dumps(a.get_state()))), last)
+        resets = 0
+        for t in range(57, 200):
+            ra, rb = a.step(acts[t]), b.step(acts[t])
+            for x, y in zip(ra[:4], rb[:4], strict=True):
+                np.testing.assert_array_equal(x, y)
+            for k in ra[4]:
+                np.testing.assert_array_equal(ra[4][k], rb[4][k])
+            resets += int(ra[4]["first"].sum())
+        assert resets >= 3
+        with pytest.raises(ValueError, match="holds 3 envs"):
+            gymnasium_cartpole.make_cartpole(2).set_state(a.get_state())
+
+
 def test_gymnasium_cartpole():
     with gymnasium_cartpole.make_cartpole(3, seed=0, max_episode_steps=200) as env:
         obs = env.reset()

@@ -148,6 +148,18 @@ def test_atari_python_env_resume_continues_the_games_exactly(tmp_path):
     assert full["mean_last100_return"] == part["mean_last100_return"]
 
 
+def test_gymnasium_cartpole_resume_continues_the_episodes_exactly(tmp_path):
+    config = cartpole_config(env=EnvConfig("CartPole-v1", "gymnasium"), total_frames=500)
+    full = run(config, tmp_path / "full")
+    with pytest.raises(Interrupted):
+        run(config, tmp_path / "part", stop_after_steps=230)
+    part = run(config, tmp_path / "part", resume=True)
+    rows = read_metrics(tmp_path / "full", 2)
+    assert sum(r["kind"] == "train" and r["frames"] > 230 for _, r in rows) >= 2
+    assert rows == read_metrics(tmp_path / "part", 2)
+    assert full["final_eval_return"] == part["final_eval_return"]
+
+
 def cli(*args):
     return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
                           timeout=120)

@@ -33,7 +33,9 @@ one emulator per game in Python) can.
 
 from __future__ import annotations
 
+import base64
 import os
+import pickle
 import re
 from collections.abc import Mapping
 from functools import cache
@@ -153,6 +155,16 @@ def env_seeds(seed: int, num_envs: int) -> np.ndarray:
     """Distinct per-environment emulator seeds in [0, 2^31) derived from one run seed."""
     state = np.random.SeedSequence(int(seed)).generate_state(num_envs, dtype=np.uint32)
     return (state & np.uint32(0x7FFFFFFF)).astype(np.int64)
+
+
+def to_text(obj: Any) -> str:
+    """A picklable object (an emulator state, an RNG state) as JSON-able text."""
+    return base64.b64encode(pickle.dumps(obj)).decode("ascii")
+
+
+def from_text(text: str) -> Any:
+    """The object `to_text` wrote."""
+    return pickle.loads(base64.b64decode(text.encode("ascii")))
 
 
 class EpisodeTracker:

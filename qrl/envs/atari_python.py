@@ -17,8 +17,6 @@ and `set_state(state)` puts them back, so a resumed run continues its games exac
 
 from __future__ import annotations
 
-import base64
-import pickle
 from typing import Any
 
 import numpy as np
@@ -32,7 +30,9 @@ from qrl.envs.atari import (
     check_game,
     check_game_options,
     env_seeds,
+    from_text,
     step_info,
+    to_text,
 )
 
 SCREEN = (210, 160)
@@ -57,14 +57,6 @@ def downsample(screen: np.ndarray) -> np.ndarray:
     """A 210x160 grey screen -> 84x84 uint8 by area averaging."""
     out = _ROWS @ screen.astype(np.float32) @ _COLS
     return np.clip(np.rint(out), 0, 255).astype(np.uint8)
-
-
-def _encode(obj: Any) -> str:
-    return base64.b64encode(pickle.dumps(obj)).decode("ascii")
-
-
-def _decode(text: str) -> Any:
-    return pickle.loads(base64.b64decode(text.encode("ascii")))
 
 
 class AtariPyEnv(ClosingEnv):
@@ -175,9 +167,9 @@ class AtariPyEnv(ClosingEnv):
         """Everything needed to continue these games exactly, as a JSON-able dict."""
         if not self._was_reset:
             raise ValueError("call reset() before get_state()")
-        return {"ale": [_encode(ale.cloneState(include_rng=True)) for ale in self._ales],
-                "rngs": [_encode(r.bit_generator.state) for r in self._rngs],
-                "stack": _encode(self._stack), "lives": self._lives.tolist(),
+        return {"ale": [to_text(ale.cloneState(include_rng=True)) for ale in self._ales],
+                "rngs": [to_text(r.bit_generator.state) for r in self._rngs],
+                "stack": to_text(self._stack), "lives": self._lives.tolist(),
                 "tracker": self._tracker.state()}
 
     def set_state(self, state: dict[str, Any]) -> np.ndarray:
@@ -186,10 +178,10 @@ class AtariPyEnv(ClosingEnv):
             raise ValueError(f"the saved env state holds {len(state.get('ale', ()))} games, "
                              f"this run has {self.num_envs}; resume with the same --seeds/--envs")
         for ale, text in zip(self._ales, state["ale"], strict=True):
-            ale.restoreState(_decode(text))
+            ale.restoreState(from_text(text))
         for rng, text in zip(self._rngs, state["rngs"], strict=True):
-            rng.bit_generator.state = _decode(text)
-        self._stack = _decode(state["stack"])
+            rng.bit_generator.state = from_text(text)
+        self._stack = from_text(state["stack"])
         self._lives = np.asarray(state["lives"], np.int64)
         self._tracker.restore(state["tracker"])
         self._was_reset = True

@@ -14,7 +14,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from qrl.envs.atari import ClosingEnv, EpisodeTracker, check_actions, env_seeds
+from qrl.envs.atari import (
+    ClosingEnv,
+    EpisodeTracker,
+    check_actions,
+    env_seeds,
+    from_text,
+    to_text,
+)
 
 OBS_SHAPE: tuple[int] = (4,)
 N_ACTIONS: int = 2
@@ -68,6 +75,37 @@ class CartPoleVecEnv(ClosingEnv):
         first = self._tracker.pending_reset.copy()
         info = self._tracker.update(reward, terminated | truncated, first)
         return np.asarray(obs, np.float32), reward, terminated, truncated, info
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything needed to continue these episodes exactly, as a JSON-able dict."""
+        if not self._was_reset:
+            raise ValueError("call reset() before get_state()")
+        envs = []
+        for env in self._env.envs:
+            cart = env.unwrapped
+            envs.append({"state": np.asarray(cart.state, np.float64).tolist(),
+                         "beyond": cart.steps_beyond_terminated,
+                         "elapsed": env.get_wrapper_attr("_elapsed_steps"),
+                         "rng": to_text(cart.np_random.bit_generator.state)})
+        return {"envs": envs, "autoreset": np.asarray(self._env._autoreset_envs).tolist(),
+                "tracker": self._tracker.state()}
+
+    def set_state(self, state: dict[str, Any]) -> np.ndarray:
+        """Restore `get_state()`'s dict; returns the current observations."""
+        if len(state.get("envs", ())) != self.num_envs:
+            raise ValueError(f"the saved env state holds {len(state.get('envs', ()))} envs, "
+                             f"this run has {self.num_envs}; resume with the same --seeds/--envs")
+        self.reset()  # the vector env's and wrappers' own bookkeeping, then overwritten
+        for k, (env, saved) in enumerate(zip(self._env.envs, state["envs"], strict=True)):
+            cart = env.unwrapped
+            cart.state = np.asarray(saved["state"], np.float64)
+            cart.steps_beyond_terminated = saved["beyond"]
+            env.set_wrapper_attr("_elapsed_steps", saved["elapsed"])
+            cart.np_random.bit_generator.state = from_text(saved["rng"])
+            self._env._env_obs[k] = np.asarray(cart.state, np.float32)
+        self._env._autoreset_envs = np.asarray(state["autoreset"], bool)
+        self._tracker.restore(state["tracker"])
+        return np.stack([np.asarray(e.unwrapped.state, np.float32) for e in self._env.envs])
 
     def close(self) -> None:
         """Close the envs."""
