@@ -3,7 +3,8 @@
 One job = one configuration (variant x game) with its seeds vmapped in one process, in
 `OUT/<variant>-<game>`. Finished jobs are skipped and interrupted ones resumed, so the same
 command continues a sweep. Jobs run here one at a time (or `--parallel K`), or on a Ray
-cluster with `--ray-address auto|HOST:PORT`. Exit 1 if any job failed, 2 on bad input.
+cluster with `--ray-address auto|HOST:PORT`. Exit 1 if any job failed, 2 on bad input,
+130 when stopped by Ctrl-C or SIGTERM (running jobs checkpoint; run the same command again).
 """
 
 from __future__ import annotations
@@ -88,8 +89,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    from qrl.sweep.local import summary_table
+    from qrl.sweep.local import STOPPED, summary_table
     print(summary_table(results))
+    if any(r.outcome in STOPPED for r in results):
+        return 130
     return 1 if any(r.failed for r in results) else 0
 
 

@@ -266,7 +266,7 @@ def test_a_sweeps_last_job_gets_the_whole_cpu(tmp_path, monkeypatch):
     monkeypatch.setattr(local.os, "cpu_count", lambda: 2)
     envs, both_running = {}, threading.Barrier(2, timeout=30)
 
-    def fake_execute(job, out, command, env):
+    def fake_execute(job, out, command, env, stopper=None):
         envs[job.name] = (env or {}).get("XLA_FLAGS", "")
         if len(jobs) == 2:
             both_running.wait()
@@ -280,3 +280,48 @@ def test_a_sweeps_last_job_gets_the_whole_cpu(tmp_path, monkeypatch):
         assert set(envs) == {j.name for j in jobs}
         alone = len(jobs) == 1
         assert all((local.ONE_THREAD_XLA_FLAGS in f) != alone for f in envs.values())
+
+
+SLOW_JOB = """
+import pathlib, signal, sys, time
+out = pathlib.Path(sys.argv[1])
+out.mkdir(parents=True, exist_ok=True)
+def stop(signum, frame):
+    (out / "stopped.txt").write_text("checkpointed")
+    sys.exit(130)
+signal.signal(signal.SIGINT, stop)
+(out / "started.txt").write_text("yes")
+time.sleep(60)
+"""
+
+
+def test_a_signal_stops_the_sweep_and_its_running_job(tmp_path, capsys):
+    """SIGINT to the sweep reaches the running job once (it checkpoints and exits), no
+    further job starts, and the sweep exits 130 saying how to continue."""
+    import os
+    import signal
+    import threading
+    import time
+
+    script = tmp_path / "slow_job.py"
+    script.write_text(SLOW_JOB)
+    template = f"{shlex.quote(sys.executable)} {shlex.quote(str(script))} {{out}}"
+    out = tmp_path / "sweep"
+    first = out / "D5D-pong"
+
+    def interrupt_when_started():
+        deadline = time.monotonic() + 60
+        while not (first / "started.txt").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    threading.Thread(target=interrupt_when_started, daemon=True).start()
+    code = sweep_cli.main(["--protocol", "smoke", "--only", "D5D,D5Q,D10Q", "--games", "pong",
+                           "--out", str(out), "--command-template", template, "--no-progress"])
+    assert code == 130
+    assert (first / "stopped.txt").read_text() == "checkpointed"
+    assert not (out / "D5Q-pong").exists() and not (out / "D10Q-pong").exists()
+    table = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines()}
+    assert table["D5D-pong"].split()[2] == "interrupted"
+    assert "not started" in table["D5Q-pong"] and "not started" in table["D10Q-pong"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored

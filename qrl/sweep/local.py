@@ -10,11 +10,14 @@ import json
 import os
 import queue
 import shlex
+import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +28,7 @@ CommandFn = Callable[[Job, Path, bool], list[str]]
 LOG_NAME = "job.log"
 STALE_NAMES = ("config.json", "results.json", "metrics", "checkpoints", "tb")
 POLL_S = 15.0
+STOPPED = ("interrupted", "not started")
 ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 BAR_FORMAT = "{l_bar}{bar}| {n:.2f}/{total} jobs [{elapsed}<{remaining}{postfix}]"
 TEMPLATE_FIELDS = ("python", "module", "variant", "game", "seeds", "frames", "out", "mode", "args")
@@ -37,7 +41,7 @@ class JobResult:
     job: Job
     out: Path
     action: str
-    outcome: str  # "skipped" | "finished" | "failed"
+    outcome: str  # "skipped" | "finished" | "failed" | "interrupted" | "not started"
     returncode: int | None = None
     wall_s: float = 0.0
     message: str = ""
@@ -97,18 +101,54 @@ def set_aside(out: Path) -> list[str]:
     return moved
 
 
+class Stopper:
+    """A sweep's stop request: set by SIGINT/SIGTERM, passed on (as SIGINT) to every running
+    job, which checkpoints and exits; jobs not yet started are not started."""
+
+    def __init__(self) -> None:
+        self.requested = threading.Event()
+        self._procs: set[subprocess.Popen] = set()
+        self._lock = threading.Lock()
+
+    def __bool__(self) -> bool:
+        return self.requested.is_set()
+
+    def stop(self, *_: object) -> None:
+        """Request the stop and pass SIGINT on (a second call: a second SIGINT, at once)."""
+        self.requested.set()
+        with self._lock:
+            for proc in self._procs:
+                if proc.poll() is None:
+                    proc.send_signal(signal.SIGINT)
+
+    def track(self, proc: subprocess.Popen) -> None:
+        with self._lock:
+            self._procs.add(proc)
+
+    def untrack(self, proc: subprocess.Popen) -> None:
+        with self._lock:
+            self._procs.discard(proc)
+
+
 def skipped(job: Job, out: Path) -> JobResult:
     """The result of a job found finished."""
     return JobResult(job, out, "skip", "skipped", message="already finished")
 
 
 def execute_job(job: Job, out: Path, command: CommandFn | None = None,
-                env: Mapping[str, str] | None = None) -> JobResult:
-    """Run one job to completion (or skip it), its output appended to `out/job.log`."""
+                env: Mapping[str, str] | None = None,
+                stopper: Stopper | None = None) -> JobResult:
+    """Run one job to completion (or skip it), its output appended to `out/job.log`.
+
+    With a `stopper`, the job runs in its own session (a terminal's Ctrl-C reaches only the
+    sweep, which passes it on once) and is not started once a stop was requested.
+    """
     out = Path(out)
     action = job_action(job, out)
     if action == "skip":
         return skipped(job, out)
+    if stopper:
+        return JobResult(job, out, action, "not started", message="the sweep was stopped")
     argv = (command or default_command)(job, out, action == "resume")
     out.mkdir(parents=True, exist_ok=True)
     log = out / LOG_NAME
@@ -120,17 +160,30 @@ def execute_job(job: Job, out: Path, command: CommandFn | None = None,
         fh.write(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} {action}: {shlex.join(argv)}\n")
         fh.flush()
         try:
-            rc = subprocess.run(argv, stdout=fh, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, env=None if env is None else dict(env),
-                                check=False).returncode
+            proc = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL,
+                                    env=None if env is None else dict(env),
+                                    start_new_session=stopper is not None)
         except OSError as err:
             fh.write(f"could not start the job: {err}\n")
             return JobResult(job, out, action, "failed", None, time.monotonic() - start,
                              f"could not start: {err}")
+        if stopper is not None:
+            stopper.track(proc)
+            if stopper:  # the stop came while it started
+                proc.send_signal(signal.SIGINT)
+        try:
+            rc = proc.wait()
+        finally:
+            if stopper is not None:
+                stopper.untrack(proc)
         fh.write(f"# exit {rc} after {time.monotonic() - start:.1f} s\n")
     wall = time.monotonic() - start
     if rc == 0 and run_status(out) == FINISHED:
         return JobResult(job, out, action, "finished", rc, wall)
+    if stopper and rc != 0:
+        return JobResult(job, out, action, "interrupted", rc, wall,
+                         "stopped by a signal; run the same command again to resume it")
     if rc == 0:
         return JobResult(job, out, action, "failed", rc, wall,
                          f"exited 0 but {out / 'results.json'} does not say finished")
@@ -180,16 +233,20 @@ def run_local(jobs: Sequence[Job], out_root: str | Path, command: CommandFn | No
                if job_action(job, out_root / job.name) == "skip"}
     unfinished = [len(jobs) - len(results)]  # started or waiting
 
+    stopper = Stopper()
+
     def one(job: Job) -> JobResult:
         device = slots.get()
         try:  # the last jobs of a sweep share the machine with fewer others
             env = job_env(min(parallel, unfinished[0]), device)
-            return execute_job(job, out_root / job.name, command, env)
+            return execute_job(job, out_root / job.name, command, env, stopper)
         finally:
             unfinished[0] -= 1
             slots.put(device)
+
     with tqdm(total=len(jobs), desc="sweep", unit="job", disable=not progress, file=sys.stderr,
-              bar_format=BAR_FORMAT) as bar, ThreadPoolExecutor(parallel) as pool:
+              bar_format=BAR_FORMAT) as bar, ThreadPoolExecutor(parallel) as pool, \
+            stop_on_signals(stopper):
         futures = {pool.submit(one, job): job for job in jobs if job.name not in results}
         pending = set(futures)
         show_progress(bar, results, [], out_root)
@@ -203,6 +260,20 @@ def run_local(jobs: Sequence[Job], out_root: str | Path, command: CommandFn | No
             running = [futures[f] for f in pending if f.running()]
             show_progress(bar, results, running, out_root)
     return [results[j.name] for j in jobs]
+
+
+@contextmanager
+def stop_on_signals(stopper: Stopper):
+    """SIGINT/SIGTERM call `stopper.stop` while inside (main thread only; elsewhere a no-op)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield stopper
+        return
+    previous = {sig: signal.signal(sig, stopper.stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stopper
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def last_frames(path: Path, tail_bytes: int = 8192) -> float | None:
@@ -276,4 +347,8 @@ def summary_table(results: Sequence[JobResult]) -> str:
     counts = {o: sum(r.outcome == o for r in results) for o in ("finished", "skipped", "failed")}
     lines.append(f"{len(results)} jobs: {counts['finished']} finished, {counts['skipped']} "
                  f"skipped (already finished), {counts['failed']} failed")
+    stopped = sum(r.outcome in STOPPED for r in results)
+    if stopped:
+        lines[-1] += (f", {stopped} interrupted or not started (stopped by a signal: run the "
+                      "same command again to continue)")
     return "\n".join(lines)
