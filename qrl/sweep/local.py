@@ -246,7 +246,7 @@ def run_local(jobs: Sequence[Job], out_root: str | Path, command: CommandFn | No
 
     with tqdm(total=len(jobs), desc="sweep", unit="job", disable=not progress, file=sys.stderr,
               bar_format=BAR_FORMAT) as bar, ThreadPoolExecutor(parallel) as pool, \
-            stop_on_signals(stopper):
+            forward_signals(stopper):
         futures = {pool.submit(one, job): job for job in jobs if job.name not in results}
         pending = set(futures)
         show_progress(bar, results, [], out_root)
@@ -263,7 +263,7 @@ def run_local(jobs: Sequence[Job], out_root: str | Path, command: CommandFn | No
 
 
 @contextmanager
-def stop_on_signals(stopper: Stopper):
+def forward_signals(stopper: Stopper):
     """SIGINT/SIGTERM call `stopper.stop` while inside (main thread only; elsewhere a no-op)."""
     if threading.current_thread() is not threading.main_thread():
         yield stopper
