@@ -279,3 +279,17 @@ def test_wall_time_checkpoints(tmp_path, monkeypatch, minutes, saved):
                                                                 save(self, step, *a)))
     run(cartpole_config(checkpoint_every_chunks=100, checkpoint_minutes=minutes), tmp_path)
     assert steps == saved
+
+
+def test_metrics_reach_the_file_while_the_run_goes_on(tmp_path):
+    """Records are flushed every `flush_s` seconds, not only at checkpoints, so a running
+    run can be plotted; with a long interval they wait in the buffer."""
+    from qrl.train.logger import RunLogger
+
+    for flush_s, visible in ((0.0, 1), (1e9, 0)):
+        logger = RunLogger(tmp_path / str(flush_s), 1, tensorboard=False, flush_s=flush_s)
+        logger.log(0, {"kind": "train", "frames": 10, "episode_return": 1.0})
+        path = tmp_path / str(flush_s) / "metrics" / "seed0.jsonl"
+        assert len(path.read_text().splitlines()) == visible
+        logger.close()
+        assert len(path.read_text().splitlines()) == 1

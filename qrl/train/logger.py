@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -17,11 +18,15 @@ def _clean(value: Any) -> Any:
     return value
 
 
+FLUSH_S = 10.0  # metrics reach the files at least this often (for plots of running runs)
+
+
 class RunLogger:
     """Writes `metrics/seed{k}.jsonl` and, optionally, TensorBoard event files under `tb/`."""
 
     def __init__(self, out: Path, seeds: int, tensorboard: bool = True,
-                 offsets: list[int] | None = None) -> None:
+                 offsets: list[int] | None = None, flush_s: float = FLUSH_S) -> None:
+        self.flush_s, self._flushed = flush_s, time.monotonic()
         self.dir = Path(out) / "metrics"
         self.dir.mkdir(parents=True, exist_ok=True)
         self._files = []
@@ -42,6 +47,8 @@ class RunLogger:
         """One JSON line for `seed`, and its numeric fields as scalars."""
         record = {k: _clean(v) for k, v in record.items()}
         self._files[seed].write((json.dumps(record) + "\n").encode())
+        if time.monotonic() - self._flushed >= self.flush_s:
+            self.offsets()
         if self._tb is not None:
             kind = record.get("kind", "train")
             step = int(record.get("frames", 0))
@@ -53,6 +60,7 @@ class RunLogger:
         """Bytes written per seed (saved with checkpoints so a resume can truncate)."""
         for f in self._files:
             f.flush()
+        self._flushed = time.monotonic()
         return [f.tell() for f in self._files]
 
     def close(self) -> None:
