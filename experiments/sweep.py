@@ -89,9 +89,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    from qrl.sweep.local import STOPPED, summary_table
+    from qrl.sweep.local import summary_table
     print(summary_table(results))
-    if any(r.outcome in STOPPED for r in results):
+    if any(r.stopped for r in results):
         return 130
     return 1 if any(r.failed for r in results) else 0
 

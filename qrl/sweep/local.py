@@ -28,7 +28,6 @@ CommandFn = Callable[[Job, Path, bool], list[str]]
 LOG_NAME = "job.log"
 STALE_NAMES = ("config.json", "results.json", "metrics", "checkpoints", "tb")
 POLL_S = 15.0
-STOPPED = ("interrupted", "not started")
 ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 BAR_FORMAT = "{l_bar}{bar}| {n:.2f}/{total} jobs [{elapsed}<{remaining}{postfix}]"
 TEMPLATE_FIELDS = ("python", "module", "variant", "game", "seeds", "frames", "out", "mode", "args")
@@ -49,6 +48,11 @@ class JobResult:
     @property
     def failed(self) -> bool:
         return self.outcome == "failed"
+
+    @property
+    def stopped(self) -> bool:
+        """Interrupted or not started because the sweep was stopped (resumable)."""
+        return self.outcome in ("interrupted", "not started")
 
 
 def default_command(job: Job, out: Path, resume: bool) -> list[str]:
@@ -231,17 +235,19 @@ def run_local(jobs: Sequence[Job], out_root: str | Path, command: CommandFn | No
 
     results = {job.name: skipped(job, out_root / job.name) for job in jobs
                if job_action(job, out_root / job.name) == "skip"}
-    unfinished = [len(jobs) - len(results)]  # started or waiting
-
+    unfinished = len(jobs) - len(results)  # started or waiting
+    counting = threading.Lock()
     stopper = Stopper()
 
     def one(job: Job) -> JobResult:
         device = slots.get()
+        nonlocal unfinished
         try:  # the last jobs of a sweep share the machine with fewer others
-            env = job_env(min(parallel, unfinished[0]), device)
+            env = job_env(min(parallel, unfinished), device)
             return execute_job(job, out_root / job.name, command, env, stopper)
         finally:
-            unfinished[0] -= 1
+            with counting:
+                unfinished -= 1
             slots.put(device)
 
     with tqdm(total=len(jobs), desc="sweep", unit="job", disable=not progress, file=sys.stderr,
@@ -347,7 +353,7 @@ def summary_table(results: Sequence[JobResult]) -> str:
     counts = {o: sum(r.outcome == o for r in results) for o in ("finished", "skipped", "failed")}
     lines.append(f"{len(results)} jobs: {counts['finished']} finished, {counts['skipped']} "
                  f"skipped (already finished), {counts['failed']} failed")
-    stopped = sum(r.outcome in STOPPED for r in results)
+    stopped = sum(r.stopped for r in results)
     if stopped:
         lines[-1] += (f", {stopped} interrupted or not started (stopped by a signal: run the "
                       "same command again to continue)")

@@ -14,7 +14,7 @@ import numpy as np
 
 from qrl.train.checkpoint import Checkpoints
 from qrl.train.config import RunConfig
-from qrl.train.control import Diverged, progress
+from qrl.train.control import Diverged, SaveTimer, progress
 from qrl.train.logger import RunLogger
 
 SOLVED_WINDOW = 100
@@ -30,6 +30,7 @@ class RunBook:
         offsets = self.meta.get("offsets")
         self.logger = RunLogger(self.out, config.seeds, config.tensorboard, offsets)
         self.checkpoints = Checkpoints(self.out / "checkpoints")
+        self.timer = SaveTimer(config.checkpoint_minutes)
         self.returns = [deque(maxlen=SOLVED_WINDOW) for _ in range(config.seeds)]
         self.solved_at: list[int | None] = list(self.meta.get("solved_at",
                                                               [None] * config.seeds))
@@ -105,11 +106,16 @@ class RunBook:
     def wall_s(self) -> float:
         return self.wall_before + time.time() - self.started
 
+    def save_due(self) -> bool:
+        """Whether `checkpoint_minutes` of wall time passed since the last save."""
+        return self.timer.due()
+
     def save(self, step: int, state: Any, extra_meta: dict[str, Any]) -> None:
         """Checkpoint the device state with the host counters."""
         meta = {"frames": self.frames, "wall_s": self.wall_s(), "offsets": self.logger.offsets(),
                 "episodes": self.episodes, "solved_at": self.solved_at, **extra_meta}
         self.checkpoints.save(step, state, meta)
+        self.timer.saved()
 
     def finish(self, final_eval: np.ndarray | None) -> dict[str, Any]:
         """Write results.json and return it."""

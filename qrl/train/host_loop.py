@@ -22,7 +22,7 @@ from qrl.agents.update import TrainState, init_train_state, make_optimizer, make
 from qrl.models.qnetwork import make_q_network
 from qrl.train.bookkeeping import RunBook
 from qrl.train.config import RunConfig
-from qrl.train.control import Interrupted, SaveTimer, stop_on_signals
+from qrl.train.control import Interrupted, stop_on_signals
 from qrl.train.jax_loop import seed_keys
 from qrl.train.seed_axis import over_seeds, resolve_seed_axis
 from qrl.train.sharding import shard_seeds
@@ -236,7 +236,6 @@ def train_host(config: RunConfig, out: Path, resume: bool = False,
     save_every = config.chunk_steps * config.checkpoint_every_chunks
     eval_every = config.eval_every_frames
     next_eval = int(meta.get("next_eval", eval_every))
-    timer = SaveTimer(config.checkpoint_minutes)
     losses, qs, lrs = meta.get("pending_metrics", [[[] for _ in range(S)] for _ in range(3)])
     try:
         if "env_state" in meta:  # games saved with the run: continue them exactly
@@ -289,14 +288,13 @@ def train_host(config: RunConfig, out: Path, resume: bool = False,
                         next_eval += eval_every
                 limit = stop_after_steps is not None and step >= stop_after_steps
                 if (step % save_every == 0 or step == total_steps or stop or limit
-                        or timer.due()):
+                        or book.save_due()):
                     book.advance(frames)
                     extra = {"step": step, "next_eval": next_eval}
                     if hasattr(host.env, "get_state"):
                         extra |= {"env_state": host.env.get_state(), "first": first.tolist(),
                                   "pending_metrics": [losses, qs, lrs]}
                     book.save(step, state, extra)
-                    timer.saved()
                 if stop:
                     raise Interrupted(f"stopped by signal {stop.signal} at frame {frames}")
                 if limit:

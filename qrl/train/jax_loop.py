@@ -20,7 +20,7 @@ from qrl.envs.jax_envs import JaxEnvState, make_jax_env
 from qrl.models.qnetwork import QNetwork, make_q_network
 from qrl.train.bookkeeping import RunBook
 from qrl.train.config import RunConfig
-from qrl.train.control import Interrupted, SaveTimer, stop_on_signals
+from qrl.train.control import Interrupted, stop_on_signals
 from qrl.train.sharding import shard_seeds
 
 
@@ -183,7 +183,6 @@ def train_jax(config: RunConfig, out: Path, resume: bool = False,
     start_chunk = int(meta.get("chunk", 0))
     eval_every = config.eval_every_frames
     next_eval = int(meta.get("next_eval", eval_every))
-    timer = SaveTimer(config.checkpoint_minutes)
     try:
         with stop_on_signals() as stop:
             for c in range(start_chunk, n_chunks):
@@ -207,9 +206,8 @@ def train_jax(config: RunConfig, out: Path, resume: bool = False,
                 last = done_chunks == n_chunks
                 if done_chunks % config.checkpoint_every_chunks == 0 or last or stop or (
                         stop_after_chunks is not None and done_chunks >= stop_after_chunks
-                ) or timer.due():
+                ) or book.save_due():
                     book.save(done_chunks, state, {"chunk": done_chunks, "next_eval": next_eval})
-                    timer.saved()
                 if stop:
                     raise Interrupted(f"stopped by signal {stop.signal} at frame {frames_end}")
                 if stop_after_chunks is not None and done_chunks >= stop_after_chunks:

@@ -48,7 +48,7 @@ class RunLogger:
         record = {k: _clean(v) for k, v in record.items()}
         self._files[seed].write((json.dumps(record) + "\n").encode())
         if time.monotonic() - self._flushed >= self.flush_s:
-            self.offsets()
+            self.flush()
         if self._tb is not None:
             kind = record.get("kind", "train")
             step = int(record.get("frames", 0))
@@ -56,11 +56,15 @@ class RunLogger:
                 if isinstance(value, int | float) and name != "frames":
                     self._tb.add_scalar(f"seed{seed}/{kind}/{name}", value, step)
 
-    def offsets(self) -> list[int]:
-        """Bytes written per seed (saved with checkpoints so a resume can truncate)."""
+    def flush(self) -> None:
+        """Write the buffered records to the files."""
         for f in self._files:
             f.flush()
         self._flushed = time.monotonic()
+
+    def offsets(self) -> list[int]:
+        """Bytes written per seed (saved with checkpoints so a resume can truncate)."""
+        self.flush()
         return [f.tell() for f in self._files]
 
     def close(self) -> None:
