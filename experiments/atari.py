@@ -23,6 +23,13 @@ from qrl.train.config import ATARI_ENVS, EnvConfig, RunConfig
 from qrl.train.seed_axis import SEED_AXES
 
 ATARI_OBS = (84, 84, 4)
+PROTOCOLS = {"paper": DDQNConfig.paper, "released": DDQNConfig.released,
+             "dopamine": DDQNConfig.dopamine}
+
+
+def buffer_size(text: str) -> int | str:
+    """argparse type: "auto" or a positive integer."""
+    return "auto" if text == "auto" else positive(text)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -40,9 +47,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--atari-env", default="vector", choices=ATARI_ENVS,
                    help="vector: ale-py's C++ env (fastest); python: one emulator per game, "
                         "checkpointed, so --resume continues the games exactly")
-    p.add_argument("--protocol", default="paper", choices=["paper", "released"],
-                   help="agent hyper-parameters: the paper's or the released code's")
-    p.add_argument("--buffer", type=positive, help="replay capacity (frames) per seed")
+    p.add_argument("--protocol", default="paper", choices=list(PROTOCOLS),
+                   help="agent hyper-parameters: the paper's, the released code's, or "
+                        "Dopamine's DQN (RMSProp 2.5e-4, Huber, linear epsilon)")
+    p.add_argument("--buffer", type=buffer_size, default="auto",
+                   help="replay capacity (frames) per seed, or auto (default): the paper's "
+                        "1,000,000 (at most the run's length) where it fits in memory, else "
+                        "the largest size that fits")
     p.add_argument("--learning-starts", type=positive, help="transitions before learning")
     p.add_argument("--diff", default="adjoint",
                    choices=["adjoint", "parameter_shift", "backprop"])
@@ -81,9 +92,15 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     from qrl.envs.atari import check_game
 
     check_game(args.game)
-    agent = DDQNConfig.released() if args.protocol == "released" else DDQNConfig.paper()
+    from qrl.train.memory import auto_buffer, available_bytes
+
+    agent = PROTOCOLS[args.protocol]()
     steps = -(-args.frames // (agent.frame_skip * args.envs))
-    buffer = args.buffer or min(agent.buffer_size, max(1_000, steps * args.envs))
+    if args.buffer == "auto":
+        wanted = min(agent.buffer_size, max(1_000, steps * args.envs))
+        buffer, note = auto_buffer(wanted, args.seeds, args.envs, available_bytes())
+    else:
+        buffer, note = args.buffer, f"replay buffer: {args.buffer:,} frames per seed (--buffer)"
     starts = args.learning_starts or min(agent.learning_starts, max(32, steps * args.envs // 5))
     agent = dataclasses.replace(agent, buffer_size=buffer, learning_starts=starts,
                                 lr_decay_frames=min(agent.lr_decay_frames, args.frames))
@@ -97,7 +114,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
         checkpoint_minutes=args.checkpoint_minutes,
         eval_every_frames=args.eval_every, eval_episodes=args.eval_episodes,
         eval_max_steps=args.eval_max_steps or min(27_000, max(500, steps // 4)),
-        tensorboard=not args.no_tensorboard, seed_axis=args.seed_axis,
+        tensorboard=not args.no_tensorboard, seed_axis=args.seed_axis, buffer_note=note,
     )
     config.check()
     return config
@@ -134,6 +151,7 @@ def main() -> int:
     else:
         config = config_from_args(args)
         out = args.out or Path("runs") / f"{args.variant.lower()}-{args.game}"
+        print(config.buffer_note, file=sys.stderr)
     print_config(config)
     results = run(config, out, resume=bool(args.resume))
     print(json.dumps(results))

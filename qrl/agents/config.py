@@ -19,6 +19,7 @@ LossKind = Literal["mse", "huber"]
 LrScheduleKind = Literal["linear", "constant"]
 TargetUpdateKind = Literal["hard", "soft", "soft+hard"]
 EpsilonScheduleKind = Literal["multiplicative", "linear"]
+OptimizerKind = Literal["adam", "rmsprop"]
 
 _CHOICES = {
     "target": ("double", "dqn"),
@@ -26,6 +27,7 @@ _CHOICES = {
     "lr_schedule": ("linear", "constant"),
     "target_update": ("hard", "soft", "soft+hard"),
     "epsilon_schedule": ("multiplicative", "linear"),
+    "optimizer": ("adam", "rmsprop"),
 }
 
 
@@ -54,6 +56,8 @@ class DDQNConfig:
     epsilon_duration: int = 500_000  # linear: agent steps (actions) from start to end
     eval_epsilon: float = 0.001
     max_grad_norm: float | None = None  # clip gradients by global norm when set
+    optimizer: OptimizerKind = "adam"  # "rmsprop": centered, decay 0.95 (Dopamine's DQN)
+    optimizer_eps: float | None = None  # Adam/RMSProp epsilon (None: optax's default)
     frame_skip: int = 4  # emulator frames per agent step
 
     def __post_init__(self) -> None:
@@ -96,6 +100,31 @@ class DDQNConfig:
             target_update="soft+hard",
             tau=0.001,
             target_period=10_000,
+        )
+        values.update(overrides)
+        return cls(**values)
+
+    @classmethod
+    def dopamine(cls, **overrides) -> DDQNConfig:
+        """Dopamine's DQN (`dqn.gin`, Castro et al. 2018): plain DQN target, Huber loss,
+        centered RMSProp lr 2.5e-4 (decay 0.95, eps 1e-5), epsilon linear 1 -> 0.01 over
+        250,000 agent steps, target copied every 8,000 agent steps, 20,000 transitions
+        before learning, replay 1M. A known-good recipe to tell "the paper's
+        hyper-parameters" from "a defect in the pipeline"."""
+        values = dict(
+            target="dqn",
+            loss="huber",
+            optimizer="rmsprop",
+            optimizer_eps=1e-5,
+            lr_schedule="constant",
+            lr_start=2.5e-4,
+            lr_end=2.5e-4,
+            epsilon_schedule="linear",
+            epsilon_start=1.0,
+            epsilon_end=0.01,
+            epsilon_duration=250_000,
+            target_update="hard",
+            target_period=2_000,
         )
         values.update(overrides)
         return cls(**values)

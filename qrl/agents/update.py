@@ -41,16 +41,21 @@ def make_lr_schedule(config: DDQNConfig, frames_per_update: int | None = None) -
 def make_optimizer(
     config: DDQNConfig, frames_per_update: int | None = None
 ) -> optax.GradientTransformation:
-    """Adam on the config's lr schedule (frames_per_update defaults to train_freq * frame_skip).
+    """Adam (or centered RMSProp) on the config's lr schedule (frames_per_update defaults to
+    train_freq * frame_skip).
 
     The current learning rate is kept in `opt_state.hyperparams["learning_rate"]`.
     """
 
     def build(learning_rate: float) -> optax.GradientTransformation:
-        adam = optax.adam(learning_rate)
+        eps = {} if config.optimizer_eps is None else {"eps": config.optimizer_eps}
+        if config.optimizer == "rmsprop":
+            opt = optax.rmsprop(learning_rate, decay=0.95, centered=True, **eps)
+        else:
+            opt = optax.adam(learning_rate, **eps)
         if config.max_grad_norm is None:
-            return adam
-        return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), adam)
+            return opt
+        return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), opt)
 
     schedule = make_lr_schedule(config, frames_per_update)
     return optax.inject_hyperparams(build)(learning_rate=schedule)

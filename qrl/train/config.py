@@ -48,6 +48,7 @@ class RunConfig:
     checkpoint_minutes: float = 15.0  # also checkpoint after this much wall time (0: off)
     tensorboard: bool = True
     seed_axis: str = "auto"       # auto | vmap | map | unroll: host-loop updates (seed_axis.py)
+    buffer_note: str = ""         # how the replay size was chosen (Atari: --buffer auto's line)
 
     @property
     def variant(self) -> str:

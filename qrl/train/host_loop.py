@@ -4,7 +4,6 @@ vmapped over seeds, each seed with its own key, buffer and networks."""
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ from qrl.train.bookkeeping import RunBook
 from qrl.train.config import RunConfig
 from qrl.train.control import Interrupted, stop_on_signals
 from qrl.train.jax_loop import seed_keys
+from qrl.train.memory import available_bytes, check_fits
 from qrl.train.seed_axis import over_seeds, resolve_seed_axis
 from qrl.train.sharding import shard_seeds
 
@@ -69,19 +69,9 @@ def make_env(config: RunConfig, copies: int, seed: int) -> HostEnv:
 
 def check_memory(config: RunConfig, pixels: bool) -> None:
     """Refuse a replay buffer that cannot fit in this machine's memory."""
-    if not pixels:
-        return
-    need = config.seeds * fbuf.memory_bytes(config.agent.buffer_size, config.env.num_envs)
-    try:
-        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError):
-        return
-    if need > 0.8 * avail:
-        raise ValueError(
-            f"the replay buffers need {need / 2**30:.1f} GiB ({config.seeds} seeds x "
-            f"{config.agent.buffer_size:,} frames x 7 KB) but {avail / 2**30:.1f} GiB is free; "
-            "pass a smaller --buffer or fewer --seeds"
-        )
+    if pixels:
+        check_fits(config.agent.buffer_size, config.seeds, config.env.num_envs,
+                   available_bytes())
 
 
 class HostTrainer:
@@ -191,17 +181,17 @@ def evaluate(trainer: HostTrainer, state: HostSeedState, config: RunConfig, seed
     host = make_env(config, S * episodes, seed)
     try:
         obs = host.env.reset()
-        ret = np.zeros(S * episodes)
+        ret = np.zeros(S * episodes)  # unclipped score so far; an unfinished episode counts
         over = np.zeros(S * episodes, bool)
         key = jax.random.PRNGKey(seed)
         for _ in range(config.eval_max_steps):
             key, k = jax.random.split(key)
             actions = trainer.greedy(state.train.params, jnp.asarray(split_seeds(obs, S)),
                                      jax.random.split(k, S))
-            obs, _, _, _, info = host.env.step(np.asarray(actions).reshape(-1))
-            done = info["episode_done"]
-            ret = np.where(done & ~over, info["episode_return"], ret)
-            over |= done
+            obs, reward, _, _, info = host.env.step(np.asarray(actions).reshape(-1))
+            raw = info.get("raw_reward", reward)
+            ret = np.where(over | ~info["valid"], ret, ret + raw)
+            over |= info["episode_done"]
             if over.all():
                 break
         return ret.reshape(S, episodes)

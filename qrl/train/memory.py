@@ -1,0 +1,51 @@
+"""How big an Atari replay buffer this machine can hold: `--buffer auto` and the refusal of
+an explicit size that cannot fit."""
+
+from __future__ import annotations
+
+import os
+
+from qrl.agents import frame_buffer as fbuf
+
+FIT_FRACTION = 0.8   # an explicit --buffer is refused above this share of free memory
+AUTO_FRACTION = 0.6  # --buffer auto leaves 40% of free memory for XLA, checkpoints, the rest
+MIN_AUTO = 10_000    # below this a DQN buffer is not worth training with
+
+
+def available_bytes() -> int | None:
+    """Free physical memory now (None where the OS does not say)."""
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError):
+        return None
+
+
+def auto_buffer(wanted: int, seeds: int, num_envs: int,
+                avail: int | None) -> tuple[int, str]:
+    """(capacity per seed, one-line reason): `wanted` (the paper's 1M, or the run's length
+    if shorter) where it fits in AUTO_FRACTION of `avail`, else the largest that does."""
+    need = seeds * fbuf.memory_bytes(wanted, num_envs)
+    if avail is None or need <= AUTO_FRACTION * avail:
+        free = "" if avail is None else f", {avail / 2**30:.1f} GiB free"
+        return wanted, (f"replay buffer: {wanted:,} frames per seed (auto: {seeds} x "
+                        f"{need / seeds / 2**30:.2f} GiB fits{free})")
+    per_frame = fbuf.memory_bytes(num_envs, num_envs) / num_envs
+    fit = int(AUTO_FRACTION * avail / (seeds * per_frame)) // 10_000 * 10_000
+    if fit < MIN_AUTO:
+        raise ValueError(
+            f"even {MIN_AUTO:,} replay frames per seed do not fit in the "
+            f"{avail / 2**30:.1f} GiB free for {seeds} seeds; use fewer --seeds")
+    return fit, (f"replay buffer: {fit:,} frames per seed (auto: {wanted:,} would need "
+                 f"{need / 2**30:.1f} GiB for {seeds} seeds, {avail / 2**30:.1f} GiB free; "
+                 "pass --buffer N to choose)")
+
+
+def check_fits(capacity: int, seeds: int, num_envs: int, avail: int | None) -> None:
+    """Refuse a replay buffer that cannot fit in this machine's memory."""
+    need = seeds * fbuf.memory_bytes(capacity, num_envs)
+    if avail is not None and need > FIT_FRACTION * avail:
+        raise ValueError(
+            f"the replay buffers need {need / 2**30:.1f} GiB ({seeds} seeds x "
+            f"{capacity:,} frames x 7 KB) but {avail / 2**30:.1f} GiB is free; "
+            "pass a smaller --buffer (or --buffer auto) or fewer --seeds"
+        )
