@@ -1,0 +1,1 @@
+"""Summaries of finished or running run folders (tables for the README)."""

@@ -1,0 +1,111 @@
+"""How far a run has learned: random play, the 100-episode mean return at given frame
+counts, and the evaluations, read from a run folder's metrics (nothing is executed)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qrl.train.runs import config_game, load_config, load_metrics, load_results, series
+
+RANDOM_EPISODES = 10  # the first training episodes, played at epsilon ~1
+WINDOW = 100          # the trailing window of training episodes
+
+
+@dataclass(frozen=True)
+class LearningRow:
+    """One run (all its seeds pooled per seed, then averaged) at the table's frame marks."""
+
+    run: str
+    variant: str
+    game: str
+    protocol: str
+    seeds: int
+    frames_done: float
+    random_play: float | None             # mean return of the first RANDOM_EPISODES
+    at_marks: tuple[float | None, ...]    # 100-episode mean ending at each mark
+    last100: float | None                 # 100-episode mean at the newest episode
+    evals: tuple[tuple[float, float], ...]  # (frames, mean evaluation return)
+    final_eval: float | None              # the run's final evaluation (finished runs)
+
+    def ratio_to_random(self) -> float | None:
+        if self.last100 is None or not self.random_play:
+            return None
+        return self.last100 / self.random_play
+
+
+def protocol_of(config: dict[str, Any]) -> str:
+    """"paper", "released" or "dopamine" from the agent settings a run saved."""
+    agent = config.get("agent", {})
+    if agent.get("optimizer") == "rmsprop":
+        return "dopamine"
+    if agent.get("target_update") == "soft+hard":
+        return "released"
+    return "paper"
+
+
+def trailing_mean(frames: np.ndarray, returns: np.ndarray, mark: float,
+                  window: int = WINDOW) -> float | None:
+    """Mean of the last `window` episodes that ended at or before `mark` frames (None if
+    the run has not reached `mark`)."""
+    if frames.size == 0 or frames[-1] < mark:
+        return None
+    upto = returns[frames <= mark]
+    return float(np.mean(upto[-window:])) if upto.size else None
+
+
+def learning_row(run_dir: str | Path, marks: tuple[float, ...]) -> LearningRow:
+    """The row of one run folder."""
+    run_dir = Path(run_dir)
+    config = load_config(run_dir)
+    per_seed = load_metrics(run_dir)
+    randoms, at, last, done, evals = [], [], [], [], {}
+    for records in per_seed.values():
+        f, r = (np.asarray(x) for x in series(records))
+        if r.size:
+            randoms.append(float(np.mean(r[:RANDOM_EPISODES])))
+            last.append(float(np.mean(r[-WINDOW:])))
+            done.append(float(f[-1]))
+        at.append([trailing_mean(f, r, m) for m in marks])
+        for fe, re in zip(*series(records, kind="eval"), strict=True):
+            evals.setdefault(fe, []).append(re)
+    results = load_results(run_dir) or {}
+    final = results.get("final_eval_return") if results.get("finished") else None
+
+    def mean(values: list[float | None]) -> float | None:
+        values = [v for v in values if v is not None]
+        return float(np.mean(values)) if values and len(values) == len(per_seed) else None
+
+    return LearningRow(
+        run=run_dir.name, variant=str(config.get("variant", "?")),
+        game=config_game(config) or "?", protocol=protocol_of(config),
+        seeds=len(per_seed), frames_done=min(done) if done else 0.0,
+        random_play=mean(randoms),
+        at_marks=tuple(mean([a[i] for a in at]) for i in range(len(marks))),
+        last100=mean(last),
+        evals=tuple((fe, float(np.mean(v))) for fe, v in sorted(evals.items())),
+        final_eval=float(np.mean(final)) if final else None,
+    )
+
+
+def markdown(rows: list[LearningRow], marks: tuple[float, ...]) -> str:
+    """A Markdown table of the rows."""
+    def num(x: float | None) -> str:
+        return "" if x is None else f"{x:.2f}"
+
+    heads = [f"{m / 1e6:g}M" for m in marks]
+    lines = ["| run | variant | protocol | frames | random | " + " | ".join(heads)
+             + " | last 100 | x random | evals (frames: return) | final eval |",
+             "|" + "---|" * (9 + len(marks))]
+    for r in rows:
+        ratio = r.ratio_to_random()
+        evals = ", ".join(f"{fe / 1e6:.1f}M: {v:.1f}" for fe, v in r.evals)
+        lines.append(
+            f"| {r.run} | {r.variant} | {r.protocol} | {r.frames_done / 1e6:.2f}M | "
+            f"{num(r.random_play)} | " + " | ".join(num(a) for a in r.at_marks)
+            + f" | {num(r.last100)} | {'' if ratio is None else f'{ratio:.1f}x'} | {evals} | "
+            f"{num(r.final_eval)} |")
+    return "\n".join(lines)
