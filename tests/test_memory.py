@@ -21,7 +21,7 @@ def test_auto_shrinks_to_what_fits_with_headroom():
     by_hand = int(0.6 * avail / (5 * PER_FRAME)) // 10_000 * 10_000  # 400,000
     assert size == by_hand == 400_000
     assert 5 * size * PER_FRAME <= AUTO_FRACTION * avail
-    assert "1,000,000 would need 32.9 GiB" in note and "22.3 GiB free" in note
+    assert "1,000,000 would need 32.9 GiB" in note and "22.3 GiB available" in note
 
 
 def test_auto_refuses_when_nothing_useful_fits():
@@ -48,3 +48,11 @@ def test_cli_default_is_auto_and_saved_in_the_config(monkeypatch):
     assert explicit.agent.buffer_size == 50_000
     short = atari.config_from_args(atari.parser().parse_args(["--frames", "20000"]))
     assert short.agent.buffer_size == 5_000  # never more than the run stores
+
+
+def test_available_bytes_reads_the_kernels_figure():
+    from qrl.train.memory import available_bytes
+
+    with open("/proc/meminfo") as f:
+        kib = next(int(line.split()[1]) for line in f if line.startswith("MemAvailable:"))
+    assert abs(available_bytes() - kib * 1024) < 512 * 2**20  # the same figure, moments apart

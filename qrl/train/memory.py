@@ -13,7 +13,15 @@ MIN_AUTO = 10_000    # below this a DQN buffer is not worth training with
 
 
 def available_bytes() -> int | None:
-    """Free physical memory now (None where the OS does not say)."""
+    """Memory available now: the kernel's MemAvailable (free plus reclaimable page cache),
+    else free pages; None where the OS says neither."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
     try:
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError):
@@ -26,7 +34,7 @@ def auto_buffer(wanted: int, seeds: int, num_envs: int,
     if shorter) where it fits in AUTO_FRACTION of `avail`, else the largest that does."""
     need = seeds * fbuf.memory_bytes(wanted, num_envs)
     if avail is None or need <= AUTO_FRACTION * avail:
-        free = "" if avail is None else f", {avail / 2**30:.1f} GiB free"
+        free = "" if avail is None else f", {avail / 2**30:.1f} GiB available"
         return wanted, (f"replay buffer: {wanted:,} frames per seed (auto: {seeds} x "
                         f"{need / seeds / 2**30:.2f} GiB fits{free})")
     per_frame = fbuf.memory_bytes(num_envs, num_envs) / num_envs
@@ -34,9 +42,9 @@ def auto_buffer(wanted: int, seeds: int, num_envs: int,
     if fit < MIN_AUTO:
         raise ValueError(
             f"even {MIN_AUTO:,} replay frames per seed do not fit in the "
-            f"{avail / 2**30:.1f} GiB free for {seeds} seeds; use fewer --seeds")
+            f"{avail / 2**30:.1f} GiB available for {seeds} seeds; use fewer --seeds")
     return fit, (f"replay buffer: {fit:,} frames per seed (auto: {wanted:,} would need "
-                 f"{need / 2**30:.1f} GiB for {seeds} seeds, {avail / 2**30:.1f} GiB free; "
+                 f"{need / 2**30:.1f} GiB for {seeds} seeds, {avail / 2**30:.1f} GiB available; "
                  "pass --buffer N to choose)")
 
 
