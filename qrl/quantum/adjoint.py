@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from qrl.quantum.precision import HIGHEST
 from qrl.quantum.simulate import scan_repeats
 
 
@@ -88,7 +89,8 @@ def adjoint_readouts(ops: SweepOps, shared: tuple[bool, ...]) -> Callable:
 
     def bwd(res, ct):
         angles, psi = res
-        lam = jax.vmap(ops.weight)(psi, ct @ jnp.asarray(ops.signs.T, ct.dtype))
+        w = jnp.matmul(ct, jnp.asarray(ops.signs.T, ct.dtype), precision=HIGHEST)
+        lam = jax.vmap(ops.weight)(psi, w)
         grads = []
         for layer, a, s in zip(reversed(ops.layers), reversed(angles), reversed(shared),
                                strict=True):

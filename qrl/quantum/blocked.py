@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from qrl.quantum.circuit import Circuit
+from qrl.quantum.precision import HIGHEST
 from qrl.quantum.simulate import LayerPlan, apply_matrix, make_plan, readout_signs, scan_repeats
 
 
@@ -135,10 +136,11 @@ def apply_block(s: jnp.ndarray, m: jnp.ndarray, qubits: tuple[int, ...], n: int)
     """Apply a block's real-form matrix m [2, d, 2, d] to the state s [2, 2^n]."""
     shape = _split_shape(n, qubits)
     if len(shape) == 4:
-        out = jnp.einsum("cidj,dajr->cair", m, s.reshape(shape))
+        out = jnp.einsum("cidj,dajr->cair", m, s.reshape(shape), precision=HIGHEST)
     else:
         m6 = m.reshape(2, 2, 2, 2, 2, 2)
-        out = jnp.einsum("cikdjl,dxjylz->cxiykz", m6, s.reshape(shape))
+        out = jnp.einsum("cikdjl,dxjylz->cxiykz", m6, s.reshape(shape),
+                         precision=HIGHEST)
     return out.reshape(2, -1)
 
 
@@ -147,9 +149,11 @@ def block_cotangent(lam: jnp.ndarray, psi: jnp.ndarray, qubits: tuple[int, ...],
     """The complex G[a, b] = sum over the other qubits of conj(lam)[a, ...] psi[b, ...]."""
     shape = _split_shape(n, qubits)
     if len(shape) == 4:
-        s = jnp.einsum("cair,dajr->cidj", lam.reshape(shape), psi.reshape(shape))
+        s = jnp.einsum("cair,dajr->cidj", lam.reshape(shape), psi.reshape(shape),
+                       precision=HIGHEST)
     else:
-        s = jnp.einsum("cxiykz,dxjylz->cikdjl", lam.reshape(shape), psi.reshape(shape))
+        s = jnp.einsum("cxiykz,dxjylz->cikdjl", lam.reshape(shape), psi.reshape(shape),
+                       precision=HIGHEST)
         s = s.reshape(2, 4, 2, 4)
     re = s[0, :, 0] + s[1, :, 1]
     im = s[0, :, 1] - s[1, :, 0]
@@ -177,7 +181,7 @@ def run_blocks(plan: BlockPlan, angles: tuple[jnp.ndarray, ...], dtype) -> jnp.n
 def block_expectations(plan: BlockPlan, s: jnp.ndarray) -> jnp.ndarray:
     """<Z-string> of each readout from a real-form state."""
     probs = s[0] ** 2 + s[1] ** 2
-    return probs @ jnp.asarray(plan.signs, probs.dtype)
+    return jnp.matmul(probs, jnp.asarray(plan.signs, probs.dtype), precision=HIGHEST)
 
 
 @dataclass(frozen=True, eq=False)

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from qrl.quantum.circuit import Gate
+from qrl.quantum.precision import HIGHEST
 
 _I = np.eye(2)
 _PAULI = {"x": np.array([[0, 1], [1, 0]]), "y": np.array([[0, -1j], [1j, 0]]),
@@ -104,7 +105,7 @@ class FusedLayer:
         mats = jnp.concatenate([mats, eye[None]], axis=0)
         sel = mats[self.members]  # [O, K, 4, 4], member 0 applied first
         while sel.shape[1] > 1:
-            sel = sel[:, 1::2] @ sel[:, 0::2]
+            sel = jnp.matmul(sel[:, 1::2], sel[:, 0::2], precision=HIGHEST)
         return sel[:, 0]
 
 

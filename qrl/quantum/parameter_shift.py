@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from qrl.quantum.gates import SHIFT_RULES
+from qrl.quantum.precision import HIGHEST
 from qrl.quantum.simulate import Plan, expectations, run_layers
 
 
@@ -56,7 +57,7 @@ def parameter_shift_readouts(plan: Plan, dtype, chunk: int | None = None) -> Cal
         def difference(i):
             plus = evaluate(unflatten(flat.at[i].add(s[i])))
             minus = evaluate(unflatten(flat.at[i].add(-s[i])))
-            return (plus - minus) @ ct
+            return jnp.matmul(plus - minus, ct, precision=HIGHEST)
 
         diffs = jax.lax.map(difference, jnp.arange(flat.shape[0]), batch_size=chunk)
         grad = jnp.asarray(coefs, flat.dtype) * diffs

@@ -10,6 +10,7 @@ import numpy as np
 
 from qrl.quantum.circuit import Circuit
 from qrl.quantum.fusion import FusedLayer, fuse_layer
+from qrl.quantum.precision import HIGHEST
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,7 +90,7 @@ def apply_matrix(psi: jnp.ndarray, u: jnp.ndarray, qubits: tuple[int, ...]) -> j
     """Apply a 2^k x 2^k matrix to `qubits` of a state shaped (2,)*n."""
     k = len(qubits)
     out = jnp.tensordot(u.reshape((2,) * (2 * k)), psi,
-                        axes=(tuple(range(k, 2 * k)), qubits))
+                        axes=(tuple(range(k, 2 * k)), qubits), precision=HIGHEST)
     return jnp.moveaxis(out, tuple(range(k)), qubits)
 
 
@@ -127,7 +128,7 @@ def run_layers(plan: Plan, angles: tuple[jnp.ndarray, ...], dtype) -> jnp.ndarra
 def expectations(plan: Plan, psi: jnp.ndarray) -> jnp.ndarray:
     """<Z-string> of each readout."""
     probs = jnp.real(psi * jnp.conj(psi)).reshape(-1)
-    return probs @ jnp.asarray(plan.signs, probs.dtype)
+    return jnp.matmul(probs, jnp.asarray(plan.signs, probs.dtype), precision=HIGHEST)
 
 
 def op_cotangent(lam: jnp.ndarray, psi: jnp.ndarray, qubits: tuple[int, ...]) -> jnp.ndarray:
@@ -136,7 +137,7 @@ def op_cotangent(lam: jnp.ndarray, psi: jnp.ndarray, qubits: tuple[int, ...]) ->
     front = tuple(range(k))
     lam_m = jnp.moveaxis(lam, qubits, front).reshape(2**k, -1)
     psi_m = jnp.moveaxis(psi, qubits, front).reshape(2**k, -1)
-    return jnp.conj(lam_m) @ psi_m.T
+    return jnp.matmul(jnp.conj(lam_m), psi_m.T, precision=HIGHEST)
 
 
 @dataclass(frozen=True, eq=False)
