@@ -18,8 +18,8 @@ def test_auto_keeps_the_paper_size_where_it_fits():
 def test_auto_shrinks_to_what_fits_with_headroom():
     avail = int(22.3 * GIB)
     size, note = auto_buffer(1_000_000, seeds=5, num_envs=1, avail=avail)
-    by_hand = int(0.6 * avail / (5 * PER_FRAME)) // 10_000 * 10_000  # 400,000
-    assert size == by_hand == 400_000
+    by_hand = int(0.5 * avail / (5 * PER_FRAME)) // 10_000 * 10_000  # 330,000
+    assert size == by_hand == 330_000
     assert 5 * size * PER_FRAME <= AUTO_FRACTION * avail
     assert "1,000,000 would need 32.9 GiB" in note and "22.3 GiB available" in note
 
@@ -41,8 +41,8 @@ def test_cli_default_is_auto_and_saved_in_the_config(monkeypatch):
     monkeypatch.setattr("qrl.train.memory.available_bytes", lambda: int(22.3 * GIB))
     args = atari.parser().parse_args(["--variant", "D10Q"])
     config = atari.config_from_args(args)
-    assert config.agent.buffer_size == 400_000 and config.seeds == 5
-    assert config.buffer_note.startswith("replay buffer: 400,000")
+    assert config.agent.buffer_size == 330_000 and config.seeds == 5
+    assert config.buffer_note.startswith("replay buffer: 330,000")
     assert config.to_dict()["buffer_note"] == config.buffer_note
     explicit = atari.config_from_args(atari.parser().parse_args(["--buffer", "50000"]))
     assert explicit.agent.buffer_size == 50_000

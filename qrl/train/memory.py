@@ -8,7 +8,8 @@ import os
 from qrl.agents import frame_buffer as fbuf
 
 FIT_FRACTION = 0.8   # an explicit --buffer is refused above this share of free memory
-AUTO_FRACTION = 0.6  # --buffer auto leaves 40% of free memory for XLA, checkpoints, the rest
+AUTO_FRACTION = 0.5  # --buffer auto leaves half for XLA and checkpoint writes (a save
+                     # briefly holds a second copy of ~45% of the buffer: measured)
 MIN_AUTO = 10_000    # below this a DQN buffer is not worth training with
 
 
