@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-slow test-all lint bench clean
+.PHONY: setup demo test test-slow test-all lint bench bench-gpu gpu-wheels clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -34,6 +34,25 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run_all --qubits 5 10 15 --batch 32
+
+# The prepared GPU check (docs/gpu.md): one JSON in $(GPU_OUT), at most 8 minutes on one GPU.
+# It runs with .venv's python where there is one, else python3 (a GPU image's own).
+GPU_OUT ?= runs/gpu-check
+GPU_PY ?= $(if $(wildcard $(BIN)/python),$(BIN)/python,python3)
+bench-gpu:
+	$(GPU_PY) -m benchmarks.gpu --out $(GPU_OUT)
+
+# Wheels (Python 3.12, manylinux x86-64) of what the check needs beyond a CUDA image with JAX,
+# flax, optax, chex, orbax, numpy, matplotlib and tensorboard: saved in .whl/ (git-ignored).
+WHEEL_PY ?= 3.12
+GPU_WHEELS ?= ale-py==0.12.1 gymnasium==1.3.0 farama-notifications==0.0.6 gymnax==1.1.0 \
+	tensorboardX==2.6.5 cirq-core==1.7.0 duet==0.2.9
+gpu-wheels:
+	$(PY) -m pip download -q --no-deps --only-binary=:all: --python-version $(WHEEL_PY) \
+		--implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 \
+		--platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 \
+		--platform manylinux1_x86_64 -d .whl $(GPU_WHEELS)
+	ls .whl
 
 clean:
 	rm -rf $(VENV) runs figures .pytest_cache
