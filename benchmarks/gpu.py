@@ -111,15 +111,16 @@ def child(section: str, arg: str | None, rows: Path, quick: bool) -> None:
             f.flush()
 
 
-def check(out_dir: Path, quick: bool, budget_s: float, skip: tuple[str, ...] = ()) -> dict:
+def check(out_dir: Path, quick: bool, budget_s: float, skip: tuple[str, ...] = (),
+          command: str = "python -m benchmarks.gpu") -> dict:
     """Run every step (but those of the `skip` sections) within `budget_s`, writing
     `out_dir`/gpu_check.json after each."""
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / RESULT
     t0 = time.perf_counter()
-    result: dict = {"schema": 1, "quick": quick, "budget_s": budget_s,
+    result: dict = {"schema": 1, "quick": quick, "budget_s": budget_s, "device": None,
                     "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                    "command": " ".join(["python -m benchmarks.gpu", *sys.argv[1:]]),
+                    "command": command,
                     "plan": [asdict(s) for s in plan(quick)], "sections": {}}
     with tempfile.TemporaryDirectory() as tmp:
         for step in plan(quick):
@@ -134,9 +135,9 @@ def check(out_dir: Path, quick: bool, budget_s: float, skip: tuple[str, ...] = (
                 result["sections"][step.key] = run_step(step, box, quick, Path(tmp))
                 print(f"{step.key}: {result['sections'][step.key]['status']} "
                       f"({result['sections'][step.key]['wall_s']} s)", flush=True)
+            if step.section == "device":
+                result["device"] = device_row(result["sections"][step.key], quick)
             write(path, result, t0)
-    device_rows = result["sections"].get("device", {}).get("rows", [])
-    result["device"] = next((r for r in device_rows if r.get("item") == "device"), None)
     try:
         from benchmarks.gpu_estimate import protocol_estimate
         result["estimate"] = protocol_estimate(train_rows(result), result["device"])
@@ -144,6 +145,19 @@ def check(out_dir: Path, quick: bool, budget_s: float, skip: tuple[str, ...] = (
         result["estimate"] = {"error": f"{type(err).__name__}: {err}"}
     write(path, result, t0)
     return result
+
+
+def device_row(section: dict, quick: bool) -> dict | None:
+    """The device section's main row, printed; a warning if a full check found no GPU."""
+    row = next((r for r in section.get("rows", []) if r.get("item") == "device"), None)
+    if row is None or "error" in row:
+        print("device: unknown (the device section failed)", flush=True)
+        return row
+    print(f"device: {row['machine']}, {row.get('device_memory_bytes') or 0:,} bytes", flush=True)
+    if row["platform"] == "cpu" and not quick:
+        row["warning"] = "JAX sees no GPU: every figure here is a CPU figure"
+        print(f"WARNING: {row['warning']} (is JAX's CUDA build installed?)", flush=True)
+    return row
 
 
 def train_rows(result: dict) -> list[dict]:
@@ -180,7 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     budget = args.budget_s or (180.0 if args.quick else 470.0)
     if budget <= RESERVE_S + MIN_BOX_S:
         p.error(f"--budget-s must be above {RESERVE_S + MIN_BOX_S:.0f}, got {budget:g}")
-    result = check(args.out, args.quick, budget, tuple(args.skip))
+    command = " ".join(["python -m benchmarks.gpu", *(sys.argv[1:] if argv is None else argv)])
+    result = check(args.out, args.quick, budget, tuple(args.skip), command)
     est = result.get("estimate", {})
     print(f"wrote {args.out / RESULT} ({result['wall_s']} s); "
           f"protocol estimate: {est.get('total_hours')} device-hours for "

@@ -46,7 +46,8 @@ class Sizes:
     train_warmup: int  # untimed agent steps, compiles included (likewise)
 
 
-ALL_PAIRS = tuple((e, d) for e in ("pairs", "blocks") for d in ("adjoint", "backprop"))
+ALL_PAIRS = (("blocks", "adjoint"), ("blocks", "backprop"), ("pairs", "adjoint"),
+             ("pairs", "backprop"), ("default", "adjoint"))
 # FULL runs the largest circuits first: a section cut by its box loses the cheap rows.
 FULL = Sizes((15, 10, 5), ("paper", "released"), ("paper", "released"), ENGINES, ALL_PAIRS,
              ENGINES, (None, 5), 32, 5, 5, 200, 100)
@@ -197,7 +198,8 @@ def gradient_diff(circuit, diff: str, engine: str, inputs, weights, ref: dict) -
 
 
 def gradient_agreement(sizes: Sizes) -> Iterator[dict]:
-    """Each engine's adjoint and backprop gradients against the parameter-shift rule."""
+    """Each engine's adjoint and backprop gradients against the parameter-shift rule
+    (whose engine is the per-op plan, whatever the method)."""
     for n in sizes.qubits:
         for arch in sizes.grad_archs:
             circuit = build_circuit(arch, n, 4, "Q")

@@ -57,6 +57,8 @@ def test_timings_sections_and_budget(result):
     assert result["sections"]["train:D5Q"]["status"] == "skipped"
     assert result["estimate"]["jobs_total"] == 26 and result["estimate"]["measured_jobs"] == 0
     assert result["wall_s"] < result["budget_s"]
+    assert result["command"] == "python -m benchmarks.gpu --out {} --quick --skip train".format(
+        result["command"].split()[4])
 
 
 @pytest.mark.slow
