@@ -1,4 +1,4 @@
-"""Simulation engines behind compile_circuit: the per-op "pairs" path and the "blocks" path."""
+"""Simulation engines behind compile_circuit: per-op "pairs", "blocks", and "heisenberg"."""
 
 from __future__ import annotations
 
@@ -15,7 +15,9 @@ from qrl.quantum.blocked import (
     run_blocks,
 )
 from qrl.quantum.circuit import Circuit
+from qrl.quantum.heisenberg import split_circuit, suffix_start, with_unitary
 from qrl.quantum.parameter_shift import parameter_shift_readouts
+from qrl.quantum.qubitwise import qubitwise_sweep_ops
 from qrl.quantum.simulate import (
     LayerPlan,
     PairLayerOps,
@@ -26,9 +28,24 @@ from qrl.quantum.simulate import (
     split_layer_angles,
 )
 
-METHODS = ("auto", "blocks", "pairs")
+METHODS = ("auto", "heisenberg", "blocks", "pairs")
 DEFAULT_BLOCK_QUBITS = 4
 BLOCKS_FROM_QUBITS = 8  # "auto": below this, per-op passes win (matrix building dominates)
+HEISENBERG_BELOW_QUBITS = 8  # "auto": below this, fold the trainable suffix into one U
+
+
+def statevector_method(n_qubits: int) -> str:
+    """The statevector engine "auto" uses at this size: "blocks" or "pairs"."""
+    return "blocks" if n_qubits >= BLOCKS_FROM_QUBITS else "pairs"
+
+
+def auto_method(circuit: Circuit) -> str:
+    """"heisenberg" for few qubits when the circuit ends in weight-only layers after at
+    least one input layer, else the statevector engine for its size (any backend)."""
+    start = suffix_start(circuit)
+    if circuit.n_qubits < HEISENBERG_BELOW_QUBITS and start:
+        return "heisenberg"
+    return statevector_method(circuit.n_qubits)
 
 
 def _sweep_ops(circuit: Circuit, dtype, fuse: bool, method: str,
@@ -37,7 +54,20 @@ def _sweep_ops(circuit: Circuit, dtype, fuse: bool, method: str,
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
     if method == "auto":
-        method = "blocks" if circuit.n_qubits >= BLOCKS_FROM_QUBITS else "pairs"
+        method = auto_method(circuit)
+    if method == "heisenberg":
+        start = suffix_start(circuit)
+        if start is None:
+            raise ValueError(f"{circuit.name}: the last layer reads inputs, so there is no "
+                             "trainable suffix to fold into one unitary")
+        prefix, suffix = split_circuit(circuit, start)
+        inner = statevector_method(circuit.n_qubits)
+        found = qubitwise_sweep_ops(prefix, dtype)
+        if found is not None:
+            inner = "qubitwise"
+        else:
+            found = _sweep_ops(prefix, dtype, fuse, inner, block_qubits)
+        return with_unitary(*found, suffix, dtype, inner == "blocks", fuse)
     if method == "pairs":
         plan = make_plan(circuit, fuse)
         ops = SweepOps(
@@ -62,7 +92,9 @@ def batched_readouts(circuit: Circuit, diff: str, dtype, fuse: bool = True,
     """(inputs[B, n_in], weights[n_w]) -> readouts[B, R], differentiated by `diff`.
 
     "blocks" (blocked.py) merges ops into windows of up to `block_qubits` qubits on a real
-    [2, 2^n] state; "pairs" applies each fused 4x4 op (simulate.py); "auto" picks by size.
+    [2, 2^n] state; "pairs" applies each fused 4x4 op (simulate.py); "heisenberg"
+    (heisenberg.py) folds the weight-only suffix into one 2^n x 2^n unitary per batch and
+    simulates only the encoding per sample; "auto" picks by size (`auto_method`).
     Layers that read only weights build their matrices once per batch.
     """
     n_in = circuit.n_inputs
