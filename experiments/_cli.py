@@ -7,6 +7,8 @@ import json
 import sys
 from collections.abc import Callable
 
+from qrl.agents.config import CHOICES
+from qrl.errors import ConfigError
 from qrl.train.control import Diverged, Interrupted
 
 EXIT_BAD_INPUT = 2
@@ -19,10 +21,11 @@ def fail(message: str) -> None:
 
 
 def guarded(main: Callable[[], int | None]) -> None:
-    """Run `main`, turning known failures into one line and an exit status."""
+    """Run `main`, turning bad input (ConfigError) into one line and exit 2, a stop or a
+    divergence into one line and its exit status; any other error keeps its traceback."""
     try:
         code = main()
-    except ValueError as err:
+    except ConfigError as err:
         fail(str(err).splitlines()[0] if str(err) else type(err).__name__)
     except Interrupted as err:
         print(f"interrupted: {err}; the checkpoint is saved, continue with --resume",
@@ -45,9 +48,9 @@ def positive(text: str) -> int:
     try:
         value = int(text.replace("_", ""))
     except ValueError:
-        raise ValueError(f"expected a positive integer, got {text!r}") from None
+        raise ConfigError(f"expected a positive integer, got {text!r}") from None
     if value < 1:
-        raise ValueError(f"expected a positive integer, got {text!r}")
+        raise ConfigError(f"expected a positive integer, got {text!r}")
     return value
 
 
@@ -64,7 +67,7 @@ def add_agent_flags(p: argparse.ArgumentParser, defaults) -> None:
     p.add_argument("--lr", type=float, default=defaults.lr_start)
     p.add_argument("--lr-end", type=float,
                    help="decay the learning rate linearly from --lr to this over the run")
-    p.add_argument("--loss", choices=["mse", "huber"], default=defaults.loss)
+    p.add_argument("--loss", choices=CHOICES["loss"], default=defaults.loss)
     p.add_argument("--batch-size", type=positive, default=defaults.batch_size)
     p.add_argument("--train-freq", type=positive, default=defaults.train_freq,
                    help="transitions per update")

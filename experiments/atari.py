@@ -17,8 +17,11 @@ from pathlib import Path
 
 from experiments._cli import Parser, guarded, positive, print_config
 from qrl.agents.config import DDQNConfig
+from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig, make_q_network
 from qrl.models.variants import parse_variant
+from qrl.quantum import DIFF_METHODS
+from qrl.quantum.architectures import ARCHITECTURES, SYMBOL_ORDERS
 from qrl.train.config import ATARI_ENVS, EnvConfig, RunConfig
 from qrl.train.seed_axis import SEED_AXES
 
@@ -37,7 +40,7 @@ def parser() -> argparse.ArgumentParser:
                                 description=__doc__.splitlines()[0])
     p.add_argument("--variant", default="D10Q",
                    help="{D|C}{5|10|15}{D|Q}, classical, nature or classical-small")
-    p.add_argument("--arch", default="paper", choices=["paper", "released"])
+    p.add_argument("--arch", default="paper", choices=ARCHITECTURES)
     p.add_argument("--game", default="breakout")
     p.add_argument("--seeds", type=positive, default=5)
     p.add_argument("--seed", type=int, default=0)
@@ -56,8 +59,8 @@ def parser() -> argparse.ArgumentParser:
                         "the largest size that fits")
     p.add_argument("--learning-starts", type=positive, help="transitions before learning")
     p.add_argument("--diff", default="adjoint",
-                   choices=["adjoint", "parameter_shift", "backprop"])
-    p.add_argument("--symbol-order", default="circuit", choices=["circuit", "tfq_sorted"])
+                   choices=DIFF_METHODS)
+    p.add_argument("--symbol-order", default="circuit", choices=SYMBOL_ORDERS)
     p.add_argument("--qubits", type=positive, help="override the variant's qubit count")
     p.add_argument("--reupload", action="store_true", help="data re-uploading")
     p.add_argument("--identity-init", action="store_true", help="identity-block init")
@@ -98,7 +101,10 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     steps = -(-args.frames // (agent.frame_skip * args.envs))
     if args.buffer == "auto":
         wanted = min(agent.buffer_size, max(1_000, steps * args.envs))
-        buffer, note = auto_buffer(wanted, args.seeds, args.envs, available_bytes())
+        try:
+            buffer, note = auto_buffer(wanted, args.seeds, args.envs, available_bytes())
+        except ValueError as err:  # nothing fits: the user's --seeds are too many
+            raise ConfigError(str(err)) from None
     else:
         buffer, note = args.buffer, f"replay buffer: {args.buffer:,} frames per seed (--buffer)"
     starts = args.learning_starts or min(agent.learning_starts, max(32, steps * args.envs // 5))

@@ -20,8 +20,10 @@ from experiments._cli import (
     print_config,
 )
 from qrl.agents.config import DDQNConfig
+from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig
 from qrl.models.variants import parse_variant
+from qrl.quantum import ARCHITECTURES, DIFF_METHODS
 from qrl.train.config import EnvConfig, RunConfig
 
 # Settings that learn CartPole within 100k steps (the paper gives none for CartPole): 4 envs
@@ -37,7 +39,7 @@ CARTPOLE_AGENT = DDQNConfig(
 def parser() -> argparse.ArgumentParser:
     p = Parser(prog="python -m experiments.cartpole", description=__doc__.splitlines()[0])
     p.add_argument("--variant", default="D5D", help="hybrid {D|C}<qubits>{D|Q} or mlp")
-    p.add_argument("--arch", default="paper", choices=["paper", "released"])
+    p.add_argument("--arch", default="paper", choices=ARCHITECTURES)
     p.add_argument("--seeds", type=positive, default=5)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=positive, default=100_000, help="env steps per seed")
@@ -45,7 +47,7 @@ def parser() -> argparse.ArgumentParser:
                    help="parallel envs per seed (default 4; 1 with --env gymnasium)")
     p.add_argument("--env", default="jax", choices=["jax", "gymnasium"])
     p.add_argument("--diff", default="adjoint",
-                   choices=["adjoint", "parameter_shift", "backprop"])
+                   choices=DIFF_METHODS)
     add_agent_flags(p, CARTPOLE_AGENT)
     p.add_argument("--eval-every", type=positive, default=10_000, help="env steps")
     p.add_argument("--chunk", type=positive, default=1_000, help="steps per jitted chunk")
@@ -58,7 +60,7 @@ def parser() -> argparse.ArgumentParser:
 def config_from_args(args: argparse.Namespace) -> RunConfig:
     variant = parse_variant(args.variant)
     if not variant.hybrid and variant.name != "mlp":
-        raise ValueError(f"CartPole takes hybrid variants or 'mlp', not {variant.name!r}")
+        raise ConfigError(f"CartPole takes hybrid variants or 'mlp', not {variant.name!r}")
     agent = agent_from_args(CARTPOLE_AGENT, args, args.steps)
     config = RunConfig(
         env=EnvConfig(name="CartPole-v1", backend=args.env,

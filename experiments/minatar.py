@@ -17,8 +17,10 @@ from experiments._cli import (
     print_config,
 )
 from qrl.agents.config import DDQNConfig
+from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig
 from qrl.models.variants import parse_variant
+from qrl.quantum import ARCHITECTURES
 from qrl.train.config import EnvConfig, RunConfig
 
 # MinAtar DQN settings (Young & Tian 2019), shortened for a CPU.
@@ -33,7 +35,7 @@ MINATAR_AGENT = DDQNConfig(
 def parser() -> argparse.ArgumentParser:
     p = Parser(prog="python -m experiments.minatar", description=__doc__.splitlines()[0])
     p.add_argument("--variant", default="C5Q", help="hybrid {D|C}<qubits>{D|Q}, or minatar")
-    p.add_argument("--arch", default="paper", choices=["paper", "released"])
+    p.add_argument("--arch", default="paper", choices=ARCHITECTURES)
     p.add_argument("--seeds", type=positive, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=positive, default=60_000, help="env steps per seed")
@@ -58,7 +60,7 @@ def main() -> int:
     else:
         variant = parse_variant(args.variant)
         if not variant.hybrid and variant.name not in ("minatar", "classical-small"):
-            raise ValueError(f"MinAtar takes hybrid variants, minatar or classical-small, "
+            raise ConfigError(f"MinAtar takes hybrid variants, minatar or classical-small, "
                              f"not {variant.name!r}")
         config = RunConfig(
             env=EnvConfig(name="Breakout-MinAtar", backend="jax", num_envs=args.envs),

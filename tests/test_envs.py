@@ -186,8 +186,11 @@ def _rollout(env, params, policy, steps):
         def body(carry, k):
             obs, state = carry
             a = policy(obs, k)
-            nxt, obs2, state, r, te, tr, info = env.step(k, state, a, params)
-            return (obs2, state), dict(obs=obs, next_obs=nxt, obs2=obs2, r=r, te=te, tr=tr, **info)
+            ts = env.step(k, state, a, params)
+            return (ts.obs, ts.state), dict(
+                obs=obs, next_obs=ts.next_obs, obs2=ts.obs, r=ts.reward, te=ts.terminated,
+                tr=ts.truncated, done=ts.done, episode_return=ts.episode_return,
+                episode_length=ts.episode_length)
 
         return jax.lax.scan(body, (obs, state), jax.random.split(k1, steps))[1]
 
@@ -256,7 +259,8 @@ def test_jax_cartpole_matches_gymnasium():
     actions = [1, 1, 0, 1, 0, 0, 0, 1] + [0] * 30
     step = jax.jit(env.step)
     for t, a in enumerate(actions):
-        nxt, obs, state, r, te, tr, _ = step(jax.random.PRNGKey(t), state, jnp.int32(a), params)
+        ts = step(jax.random.PRNGKey(t), state, jnp.int32(a), params)
+        nxt, state, r, te, tr = ts.next_obs, ts.state, ts.reward, ts.terminated, ts.truncated
         ref_obs, ref_r, ref_te, _, _ = ref.step(a)
         np.testing.assert_allclose(np.asarray(nxt), ref_obs, atol=1e-4)
         assert bool(te) == ref_te and float(r) == ref_r and not bool(tr)

@@ -44,7 +44,7 @@ def check_resume_equals_uninterrupted(tmp_path, config):
     part = tmp_path / "part"
     with pytest.raises(Interrupted):
         run(config, part, stop_after_chunks=3)
-    assert Checkpoints(part / "checkpoints").latest() == 3
+    assert Checkpoints(part / "checkpoints").latest() == 3 * config.chunk_steps
     assert not (part / "results.json").exists()
     results_part = run(config, part, resume=True)
     assert read_metrics(full, config.seeds) == read_metrics(part, config.seeds)
@@ -83,21 +83,20 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
         run(config, tmp_path / "nan")
     ckpt = Checkpoints(tmp_path / "nan" / "checkpoints")
     latest = ckpt.latest()
-    assert latest == 2  # chunks 1 and 2 had no update; chunk 3 diverged
+    assert latest == 200  # chunks 1 and 2 had no update; chunk 3 diverged
     state, meta = ckpt.restore(ckpt_like(config), latest)
     import jax
 
-    leaves = jax.tree.leaves(state.train.params)
+    leaves = jax.tree.leaves(state.agent.train.params)
     assert all(np.isfinite(np.asarray(x)).all() for x in leaves)
 
 
 def ckpt_like(config):
     import jax
 
-    from qrl.train.jax_loop import make_jax_trainer, seed_keys
+    from qrl.train.jax_loop import JaxStepper
 
-    trainer = make_jax_trainer(config)
-    return jax.eval_shape(jax.vmap(trainer.init), seed_keys(config))
+    return jax.eval_shape(lambda: JaxStepper(config).state)
 
 
 def test_corrupt_checkpoint_gives_one_clear_error(tmp_path):
@@ -267,7 +266,8 @@ def test_save_timer_is_due_after_its_minutes():
     assert not SaveTimer(0.0, clock=lambda: 1e9).due()
 
 
-@pytest.mark.parametrize("minutes,saved", [(0.0, [6]), (1e-9, [1, 2, 3, 4, 5, 6])])
+@pytest.mark.parametrize("minutes,saved", [(0.0, [600]),
+                                           (1e-9, [100, 200, 300, 400, 500, 600])])
 def test_wall_time_checkpoints(tmp_path, monkeypatch, minutes, saved):
     """checkpoint_minutes saves between the step-count checkpoints (here: after every
     chunk), so a run killed without a signal loses at most that much wall time."""

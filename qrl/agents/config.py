@@ -14,6 +14,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
+from qrl.errors import ConfigError
+
 TargetKind = Literal["double", "dqn"]
 LossKind = Literal["mse", "huber"]
 LrScheduleKind = Literal["linear", "constant"]
@@ -21,7 +23,7 @@ TargetUpdateKind = Literal["hard", "soft", "soft+hard"]
 EpsilonScheduleKind = Literal["multiplicative", "linear"]
 OptimizerKind = Literal["adam", "rmsprop"]
 
-_CHOICES = {
+CHOICES: dict[str, tuple[str, ...]] = {
     "target": ("double", "dqn"),
     "loss": ("mse", "huber"),
     "lr_schedule": ("linear", "constant"),
@@ -29,6 +31,7 @@ _CHOICES = {
     "epsilon_schedule": ("multiplicative", "linear"),
     "optimizer": ("adam", "rmsprop"),
 }
+"""The allowed values of each choice field (the CLIs' `choices` read them from here)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,23 +65,23 @@ class DDQNConfig:
 
     def __post_init__(self) -> None:
         """Reject unknown choices and out-of-range numbers with one clear line."""
-        for name, allowed in _CHOICES.items():
+        for name, allowed in CHOICES.items():
             value = getattr(self, name)
             if value not in allowed:
-                raise ValueError(f"DDQNConfig.{name}={value!r}; use one of {allowed}")
+                raise ConfigError(f"DDQNConfig.{name}={value!r}; use one of {allowed}")
         positive = ("batch_size", "buffer_size", "lr_decay_frames", "target_period",
                     "train_freq", "epsilon_duration", "frame_skip")
         for name in positive:
             if int(getattr(self, name)) <= 0:
-                raise ValueError(f"DDQNConfig.{name}={getattr(self, name)}; it must be > 0")
+                raise ConfigError(f"DDQNConfig.{name}={getattr(self, name)}; it must be > 0")
         if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"DDQNConfig.gamma={self.gamma}; it must be in [0, 1]")
+            raise ConfigError(f"DDQNConfig.gamma={self.gamma}; it must be in [0, 1]")
         if not 0.0 < self.tau <= 1.0:
-            raise ValueError(f"DDQNConfig.tau={self.tau}; it must be in (0, 1]")
+            raise ConfigError(f"DDQNConfig.tau={self.tau}; it must be in (0, 1]")
         if self.learning_starts < 0:
-            raise ValueError(f"DDQNConfig.learning_starts={self.learning_starts}; use >= 0")
+            raise ConfigError(f"DDQNConfig.learning_starts={self.learning_starts}; use >= 0")
         if self.max_grad_norm is not None and self.max_grad_norm <= 0:
-            raise ValueError(f"DDQNConfig.max_grad_norm={self.max_grad_norm}; use > 0 or None")
+            raise ConfigError(f"DDQNConfig.max_grad_norm={self.max_grad_norm}; use > 0 or None")
 
     @classmethod
     def paper(cls, **overrides) -> DDQNConfig:

@@ -49,3 +49,18 @@ def epsilon_greedy(
     random = jax.random.randint(action_key, (), 0, n_valid)
     explore = jax.random.uniform(explore_key) < epsilon
     return jnp.where(explore, random, greedy).astype(jnp.int32)
+
+
+def updates_due(step: jax.Array | int, num_envs: int, train_freq: int,
+                learning_starts: int) -> jax.Array | int:
+    """Updates owed after vector step `step` (1-based; `step * num_envs` transitions stored):
+    one per `train_freq` transitions, counted over the whole run, so the replay ratio is
+    1 / train_freq for any number of envs (3 envs, train_freq 4: 0, 1, 1, 1, 0, 1, ...);
+    none before `learning_starts` transitions are stored."""
+    owed = (step * num_envs) // train_freq - ((step - 1) * num_envs) // train_freq
+    return owed * (step * num_envs >= learning_starts)  # Python ints or int32 arrays
+
+
+def max_updates_per_step(num_envs: int, train_freq: int) -> int:
+    """The most updates `updates_due` asks for after one vector step."""
+    return -(-num_envs // train_freq)

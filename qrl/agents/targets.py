@@ -9,7 +9,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-LOSS_KINDS = ("mse", "huber")
+from qrl.agents.config import CHOICES
+
+LOSS_KINDS = CHOICES["loss"]
 
 
 def _discount(terminated: jax.Array, gamma: float) -> jax.Array:

@@ -55,8 +55,10 @@ def init(capacity: int, example_transition: Transition) -> TransitionBufferState
     return TransitionBufferState(data=data, pos=zero, size=zero)
 
 
-def add(state: TransitionBufferState, transitions: Transition) -> TransitionBufferState:
-    """Write E transitions (leaves with a leading axis E >= 1) at once, wrapping around."""
+def add(state: TransitionBufferState, transitions: Transition,
+        valid: jax.Array | None = None) -> TransitionBufferState:
+    """Write E transitions (leaves with a leading axis E >= 1) at once, wrapping around;
+    where `valid` [E] is False (an autoreset step) that transition is skipped."""
     capacity = capacity_of(state)
     stored = jax.tree_util.tree_leaves(state.data)
     new = jax.tree_util.tree_leaves(transitions)
@@ -71,10 +73,13 @@ def add(state: TransitionBufferState, transitions: Transition) -> TransitionBuff
             )
     if num > capacity:
         raise ValueError(f"add: {num} transitions at once exceed capacity {capacity}")
-    idx = (state.pos + jnp.arange(num, dtype=jnp.int32)) % capacity
+    keep = jnp.ones(num, bool) if valid is None else jnp.asarray(valid, bool).reshape(num)
+    offset = jnp.cumsum(keep.astype(jnp.int32)) - 1
+    idx = jnp.where(keep, (state.pos + offset) % capacity, capacity)  # capacity: dropped
     data = jax.tree_util.tree_map(
-        lambda s, n: s.at[idx].set(jnp.asarray(n, s.dtype)), state.data, transitions
-    )
+        lambda s, n: s.at[idx].set(jnp.asarray(n, s.dtype), mode="drop"), state.data,
+        transitions)
+    num = jnp.sum(keep, dtype=jnp.int32)
     pos = (state.pos + num) % capacity
     size = jnp.minimum(state.size + num, capacity).astype(jnp.int32)
     return TransitionBufferState(data=data, pos=pos.astype(jnp.int32), size=size)

@@ -33,9 +33,7 @@ one emulator per game in Python) can.
 
 from __future__ import annotations
 
-import base64
 import os
-import pickle
 import re
 from collections.abc import Mapping
 from functools import cache
@@ -44,6 +42,17 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
+
+from qrl.envs.common import (
+    ClosingEnv,
+    EpisodeTracker,
+    HostStep,
+    check_actions,
+    env_seeds,
+)
+from qrl.errors import ConfigError
+
+__all__ = ["ClosingEnv", "EpisodeTracker", "check_actions", "env_seeds"]  # re-exported
 
 OBS_SHAPE: tuple[int, int, int] = (84, 84, 4)
 _SUFFIX = re.compile(r"(noframeskip|deterministic)?(-v\d+)?$")
@@ -77,7 +86,7 @@ ATARI_GAMES: Mapping[str, str] = _build_games()
 """Lower-case game names (ROM ids and the same without underscores) -> ale-py ROM ids."""
 
 
-class RomNotInstalledError(ValueError):
+class RomNotInstalledError(ConfigError):
     """A known Atari game whose ROM file is missing."""
 
 
@@ -93,11 +102,11 @@ def _roms_dir() -> Path:
 def rom_id(game: str) -> str:
     """The ale-py ROM id of a game name such as 'pong', 'Breakout' or 'ALE/MsPacman-v5'."""
     if not isinstance(game, str):
-        raise ValueError(f"game must be a string such as 'pong', got {game!r}")
+        raise ConfigError(f"game must be a string such as 'pong', got {game!r}")
     rom = ATARI_GAMES.get(_compact(game))
     if rom is not None:
         return rom
-    raise ValueError(f"unknown Atari game {game!r}; valid names: {', '.join(_all_rom_ids())}")
+    raise ConfigError(f"unknown Atari game {game!r}; valid names: {', '.join(_all_rom_ids())}")
 
 
 def installed_games() -> list[str]:
@@ -151,79 +160,6 @@ def n_actions(game: str, full_action_space: bool = False) -> int:
     return _n_actions_rom(check_game(game), bool(full_action_space))
 
 
-def env_seeds(seed: int, num_envs: int) -> np.ndarray:
-    """Distinct per-environment emulator seeds in [0, 2^31) derived from one run seed."""
-    state = np.random.SeedSequence(int(seed)).generate_state(num_envs, dtype=np.uint32)
-    return (state & np.uint32(0x7FFFFFFF)).astype(np.int64)
-
-
-def to_text(obj: Any) -> str:
-    """A picklable object (an emulator state, an RNG state) as JSON-able text."""
-    return base64.b64encode(pickle.dumps(obj)).decode("ascii")
-
-
-def from_text(text: str) -> Any:
-    """The object `to_text` wrote."""
-    return pickle.loads(base64.b64decode(text.encode("ascii")))
-
-
-class EpisodeTracker:
-    """Host-side running returns/lengths of E environments with next-step autoreset."""
-
-    def __init__(self, num_envs: int) -> None:
-        """Start with every environment at the first observation of an episode."""
-        self.returns = np.zeros(num_envs, np.float64)
-        self.lengths = np.zeros(num_envs, np.int64)
-        self.pending_reset = np.zeros(num_envs, bool)
-
-    def reset(self) -> None:
-        """Forget running episodes (after a full reset)."""
-        self.returns[:] = 0.0
-        self.lengths[:] = 0
-        self.pending_reset[:] = False
-
-    def update(
-        self, reward: np.ndarray, episode_done: np.ndarray, first: np.ndarray
-    ) -> dict[str, np.ndarray]:
-        """Add one step's raw rewards; return first/valid flags and finished-episode stats."""
-        self.returns = np.where(first, 0.0, self.returns + reward)
-        self.lengths = np.where(first, 0, self.lengths + 1)
-        done = np.asarray(episode_done, bool) & ~first
-        out = {
-            "first": first.copy(),
-            "valid": ~first,
-            "episode_done": done,
-            "episode_return": np.where(done, self.returns, 0.0).astype(np.float32),
-            "episode_length": np.where(done, self.lengths, 0).astype(np.int32),
-        }
-        self.pending_reset = done.copy()
-        return out
-
-    def state(self) -> dict[str, list]:
-        """The running counters as JSON-able lists."""
-        return {"returns": self.returns.tolist(), "lengths": self.lengths.tolist(),
-                "pending_reset": self.pending_reset.tolist()}
-
-    def restore(self, state: dict[str, list]) -> None:
-        """Put back `state()`'s counters."""
-        self.returns = np.asarray(state["returns"], np.float64)
-        self.lengths = np.asarray(state["lengths"], np.int64)
-        self.pending_reset = np.asarray(state["pending_reset"], bool)
-
-
-def check_actions(actions: Any, num_envs: int, n: int) -> np.ndarray:
-    """Validate a batch of discrete actions and return it as int32."""
-    a = np.asarray(actions)
-    if a.shape != (num_envs,) or not np.issubdtype(a.dtype, np.integer):
-        raise ValueError(
-            f"actions must be an integer array of shape ({num_envs},), "
-            f"got dtype {a.dtype} shape {a.shape}"
-        )
-    if a.size and (a.min() < 0 or a.max() >= n):
-        raise ValueError(f"actions must lie in [0, {n}), got values in [{a.min()}, {a.max()}]")
-    return a.astype(np.int32)
-
-
 def check_game_options(num_envs: Any, sticky: float, frame_skip: int, noop_max: int,
                        max_episode_frames: int) -> None:
     """One-line errors for impossible Atari env options (shared by both env kinds)."""
@@ -244,19 +180,6 @@ def step_info(tracker: EpisodeTracker, raw: np.ndarray, game_over: np.ndarray,
                 episode_frame_number=np.asarray(frames).astype(np.int32))
     reward = np.clip(raw, -1.0, 1.0) if clip_reward else raw
     return reward.astype(np.float32), info
-
-
-class ClosingEnv:
-    """`with env:` closes the env on leaving the block."""
-
-    def close(self) -> None:
-        raise NotImplementedError
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 class AtariVecEnv(ClosingEnv):
@@ -328,9 +251,7 @@ class AtariVecEnv(ClosingEnv):
         self._was_reset = True
         return _channels_last(obs)
 
-    def step(
-        self, actions: Any
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    def step(self, actions: Any) -> HostStep:
         """Act in every env; returns (obs, reward, terminated, truncated, info) arrays."""
         if not self._was_reset:
             raise ValueError("call reset() before step()")
@@ -349,7 +270,7 @@ class AtariVecEnv(ClosingEnv):
         reward, info = step_info(self._tracker, raw, game_over, first, lives, frames,
                                  self.clip_reward)
         self._lives, self._frames = lives, frames
-        return _channels_last(obs), reward, terminated, truncated, info
+        return HostStep(_channels_last(obs), reward, terminated, truncated, info)
 
     def close(self) -> None:
         """Release the emulators."""

@@ -10,8 +10,9 @@ starts off it reproduces the C++ vector env step for step (rewards, flags, retur
 frames up to the resize's rounding (tested), except the last frame of a truncated game. The
 no-op counts come from numpy generators, so a run keeps one env kind from start to end.
 
-What it adds: `get_state()` returns every emulator (`cloneState(include_rng=True)`), the
-no-op random generators, the frame stacks and the episode counters as a JSON-able dict,
+What it adds: `get_state()` returns every emulator (`cloneState(include_rng=True)`, as its
+serialized bytes), the no-op random generators, the frame stacks and the episode counters
+as a JSON-able dict with no pickles,
 and `set_state(state)` puts them back, so a resumed run continues its games exactly.
 """
 
@@ -21,18 +22,19 @@ from typing import Any
 
 import numpy as np
 
-from qrl.envs.atari import (
-    OBS_SHAPE,
+from qrl.envs.atari import OBS_SHAPE, _rom_path, check_game, check_game_options, step_info
+from qrl.envs.common import (
     ClosingEnv,
     EpisodeTracker,
-    _rom_path,
+    HostStep,
+    array_to_json,
+    bytes_to_text,
     check_actions,
-    check_game,
-    check_game_options,
     env_seeds,
-    from_text,
-    step_info,
-    to_text,
+    json_to_array,
+    json_to_rng,
+    rng_to_json,
+    text_to_bytes,
 )
 
 SCREEN = (210, 160)
@@ -136,8 +138,7 @@ class AtariPyEnv(ClosingEnv):
         self._was_reset = True
         return self._stack.copy()
 
-    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                          dict[str, np.ndarray]]:
+    def step(self, actions: Any) -> HostStep:
         """Act in every env; returns (obs, reward, terminated, truncated, info) arrays."""
         if not self._was_reset:
             raise ValueError("call reset() before step()")
@@ -161,27 +162,37 @@ class AtariPyEnv(ClosingEnv):
         frames = [ale.getEpisodeFrameNumber() for ale in self._ales]
         reward, info = step_info(self._tracker, raw, game_over, first, self._lives, frames,
                                  self.clip_reward)
-        return self._stack.copy(), reward, terminated, truncated, info
+        return HostStep(self._stack.copy(), reward, terminated, truncated, info)
 
     def get_state(self) -> dict[str, Any]:
         """Everything needed to continue these games exactly, as a JSON-able dict."""
         if not self._was_reset:
             raise ValueError("call reset() before get_state()")
-        return {"ale": [to_text(ale.cloneState(include_rng=True)) for ale in self._ales],
-                "rngs": [to_text(r.bit_generator.state) for r in self._rngs],
-                "stack": to_text(self._stack), "lives": self._lives.tolist(),
+        return {"ale": [bytes_to_text(ale.cloneState(include_rng=True).serialize())
+                        for ale in self._ales],
+                "rngs": [rng_to_json(r.bit_generator.state) for r in self._rngs],
+                "stack": array_to_json(self._stack), "lives": self._lives.tolist(),
                 "tracker": self._tracker.state()}
 
     def set_state(self, state: dict[str, Any]) -> np.ndarray:
-        """Restore `get_state()`'s dict; returns the current observations."""
+        """Restore `get_state()`'s dict (plain bytes, arrays and JSON: nothing is unpickled);
+        returns the current observations. ValueError on a state in another format."""
+        import ale_py
+
         if len(state.get("ale", ())) != self.num_envs:
             raise ValueError(f"the saved env state holds {len(state.get('ale', ()))} games, "
                              f"this run has {self.num_envs}; resume with the same --seeds/--envs")
-        for ale, text in zip(self._ales, state["ale"], strict=True):
-            ale.restoreState(from_text(text))
-        for rng, text in zip(self._rngs, state["rngs"], strict=True):
-            rng.bit_generator.state = from_text(text)
-        self._stack = from_text(state["stack"])
+        snapshots = [ale_py.ALEState(text_to_bytes(text)) for text in state["ale"]]
+        rngs = [json_to_rng(text) for text in state["rngs"]]
+        stack = json_to_array(state["stack"])
+        if stack.shape != self._stack.shape:
+            raise ValueError(f"saved frame stacks of shape {stack.shape}, expected "
+                             f"{self._stack.shape}")
+        for ale, snapshot in zip(self._ales, snapshots, strict=True):
+            ale.restoreState(snapshot)
+        for rng, saved in zip(self._rngs, rngs, strict=True):
+            rng.bit_generator.state = saved
+        self._stack = stack.astype(np.uint8)
         self._lives = np.asarray(state["lives"], np.int64)
         self._tracker.restore(state["tracker"])
         self._was_reset = True

@@ -1,4 +1,4 @@
-"""gymnasium's CartPole-v1 on the host, E copies, with the same interface as `AtariVecEnv`.
+"""gymnasium's CartPole-v1 on the host, E copies, a `SavableEnv` (qrl.envs.common).
 
 `reset() -> obs[E, 4]` float32; `step(actions[E]) -> (obs, reward, terminated, truncated,
 info)` numpy arrays with gymnasium 1.x next-step autoreset: the step after an episode ends
@@ -14,13 +14,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from qrl.envs.atari import (
+from qrl.envs.common import (
     ClosingEnv,
     EpisodeTracker,
+    HostStep,
     check_actions,
     env_seeds,
-    from_text,
-    to_text,
+    json_to_rng,
+    rng_to_json,
 )
 
 OBS_SHAPE: tuple[int] = (4,)
@@ -61,9 +62,7 @@ class CartPoleVecEnv(ClosingEnv):
         self._was_reset = True
         return np.asarray(obs, np.float32)
 
-    def step(
-        self, actions: Any
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    def step(self, actions: Any) -> HostStep:
         """Act in every env; returns (obs, reward, terminated, truncated, info) arrays."""
         if not self._was_reset:
             raise ValueError("call reset() before step()")
@@ -74,7 +73,7 @@ class CartPoleVecEnv(ClosingEnv):
         truncated = np.asarray(truncated, bool)
         first = self._tracker.pending_reset.copy()
         info = self._tracker.update(reward, terminated | truncated, first)
-        return np.asarray(obs, np.float32), reward, terminated, truncated, info
+        return HostStep(np.asarray(obs, np.float32), reward, terminated, truncated, info)
 
     def get_state(self) -> dict[str, Any]:
         """Everything needed to continue these episodes exactly, as a JSON-able dict."""
@@ -86,7 +85,7 @@ class CartPoleVecEnv(ClosingEnv):
             envs.append({"state": np.asarray(cart.state, np.float64).tolist(),
                          "beyond": cart.steps_beyond_terminated,
                          "elapsed": env.get_wrapper_attr("_elapsed_steps"),
-                         "rng": to_text(cart.np_random.bit_generator.state)})
+                         "rng": rng_to_json(cart.np_random.bit_generator.state)})
         return {"envs": envs, "autoreset": np.asarray(self._env._autoreset_envs).tolist(),
                 "tracker": self._tracker.state()}
 
@@ -95,13 +94,14 @@ class CartPoleVecEnv(ClosingEnv):
         if len(state.get("envs", ())) != self.num_envs:
             raise ValueError(f"the saved env state holds {len(state.get('envs', ()))} envs, "
                              f"this run has {self.num_envs}; resume with the same --seeds/--envs")
+        rngs = [json_to_rng(saved["rng"]) for saved in state["envs"]]  # nothing unpickled
         self.reset()  # the vector env's and wrappers' own bookkeeping, then overwritten
         for k, (env, saved) in enumerate(zip(self._env.envs, state["envs"], strict=True)):
             cart = env.unwrapped
             cart.state = np.asarray(saved["state"], np.float64)
             cart.steps_beyond_terminated = saved["beyond"]
             env.set_wrapper_attr("_elapsed_steps", saved["elapsed"])
-            cart.np_random.bit_generator.state = from_text(saved["rng"])
+            cart.np_random.bit_generator.state = rngs[k]
             self._env._env_obs[k] = np.asarray(cart.state, np.float32)
         self._env._autoreset_envs = np.asarray(state["autoreset"], bool)
         self._tracker.restore(state["tracker"])

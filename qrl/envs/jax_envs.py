@@ -1,11 +1,11 @@
 """Pure-JAX environments (gymnax): CartPole-v1 and MinAtar Breakout, jit/scan/vmap-able.
 
 `make_jax_env(name)` returns a `JaxEnv` and its gymnax params. `JaxEnv.step` auto-resets a
-finished episode but also hands back the true last observation (`next_obs`) so that a
-truncated transition can bootstrap from it, keeps `terminated` (a natural end: the pole
+finished episode but also hands back the true last observation (`JaxStep.next_obs`) so
+that a truncated transition can bootstrap from it, keeps `terminated` (a natural end: the pole
 fell, the ball was missed) apart from `truncated` (the step limit in
 `params.max_steps_in_episode`: 500 for CartPole-v1, 1000 for MinAtar), and reports the
-return and length of each finished episode in `info` so a jitted loop can log them.
+return and length of each finished episode so a jitted loop can log them.
 Both flags can be True at once (the pole falls on the last allowed step); a learner should
 then treat the transition as terminal.
 
@@ -17,11 +17,13 @@ truncated, info) with the final observation in `info`; this wrapper instead call
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 from flax import struct
+
+from qrl.errors import ConfigError
 
 JAX_ENVS: dict[str, str] = {
     "cartpole-v1": "CartPole-v1",
@@ -40,7 +42,7 @@ def env_id(name: str) -> str:
     gid = JAX_ENVS.get(name.strip().lower()) if isinstance(name, str) else None
     if gid is None:
         valid = ", ".join(sorted(set(JAX_ENVS.values())))
-        raise ValueError(f"unknown JAX environment {name!r}; valid names: {valid}")
+        raise ConfigError(f"unknown JAX environment {name!r}; valid names: {valid}")
     return gid
 
 
@@ -60,6 +62,20 @@ class JaxEnvState:
 
     env_state: Any
     episode_return: jax.Array
+    episode_length: jax.Array
+
+
+class JaxStep(NamedTuple):
+    """One step of a `JaxEnv` (a pytree; leaves batched like the env)."""
+
+    next_obs: jax.Array  # what the action led to (the true last obs when an episode ended)
+    obs: jax.Array  # what the agent sees next (a reset observation when an episode ended)
+    state: JaxEnvState
+    reward: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    done: jax.Array  # terminated | truncated
+    episode_return: jax.Array  # of the finished episode, 0 where not done
     episode_length: jax.Array
 
 
@@ -91,15 +107,8 @@ class JaxEnv:
 
     def step(
         self, key: jax.Array, state: JaxEnvState, action: jax.Array, params: Any = None
-    ) -> tuple[jax.Array, jax.Array, JaxEnvState, jax.Array, jax.Array, jax.Array, dict]:
-        """One step with autoreset.
-
-        Returns (next_obs, obs, state, reward, terminated, truncated, info): `next_obs` is
-        the observation the action led to (the final one when the episode ended, to
-        bootstrap from); `obs` is what the agent sees next (a fresh reset observation when
-        the episode ended). info holds `done`, and `episode_return` / `episode_length` of
-        the finished episode (0 where not done).
-        """
+    ) -> JaxStep:
+        """One step with autoreset: a `JaxStep` (see its fields)."""
         params = self.default_params if params is None else params
         key_step, key_reset = jax.random.split(key)
         next_obs, env_state, reward, terminated, _ = self.env.step_env(
@@ -122,12 +131,8 @@ class JaxEnv:
             episode_return=jnp.where(done, 0.0, ret),
             episode_length=jnp.where(done, 0, length),
         )
-        info = {
-            "done": done,
-            "episode_return": jnp.where(done, ret, 0.0),
-            "episode_length": jnp.where(done, length, 0),
-        }
-        return next_obs, obs, new_state, reward, terminated, truncated, info
+        return JaxStep(next_obs, obs, new_state, reward, terminated, truncated, done,
+                       jnp.where(done, ret, 0.0), jnp.where(done, length, 0))
 
 
 def _strong(tree: Any) -> Any:

@@ -10,6 +10,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from qrl.errors import ConfigError
 from qrl.models.classical import make_classical, param_count
 from qrl.models.encoders import make_encoder
 from qrl.models.hybrid import HybridQNetwork
@@ -73,7 +74,7 @@ def make_q_network(config: ModelConfig, obs_shape: Sequence[int], n_actions: int
         module = make_classical(variant.name, obs_shape, n_actions)
         return QNetwork(module, variant, n_actions, n_actions, None)
     if config.output_scaling and variant.output == "D":
-        raise ValueError(f"--output-scaling scales <Z> readouts of Q-output variants; "
+        raise ConfigError(f"--output-scaling scales <Z> readouts of Q-output variants; "
                          f"{variant.name} has a Dense head already")
     qubits = config.qubits or variant.qubits
     circuit_output = "D" if variant.output == "D" else "Q"
@@ -82,7 +83,7 @@ def make_q_network(config: ModelConfig, obs_shape: Sequence[int], n_actions: int
                             identity_blocks=config.identity_init, shared_qcnn=config.shared_qcnn)
     dtype = {"complex64": jnp.complex64, "complex128": jnp.complex128}.get(config.precision)
     if dtype is None:
-        raise ValueError(f"unknown precision {config.precision!r}; valid: complex64, complex128")
+        raise ConfigError(f"unknown precision {config.precision!r}; valid: complex64, complex128")
     circuit_fn = compile_circuit(circuit, config.diff, dtype)
     kind = "vector" if len(obs_shape) == 1 else variant.encoder
     encoder = make_encoder(kind, config.arch, obs_shape, circuit.n_inputs)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from qrl.errors import ConfigError
 from qrl.models.classical import NETWORKS
 
 PAPER_VARIANTS = tuple(f"{e}{n}{o}" for e in "DC" for n in (5, 10, 15) for o in "DQ")
@@ -38,6 +39,6 @@ def parse_variant(name: str) -> Variant:
         return Variant(name)
     match = _PATTERN.match(name)
     if not match:
-        raise ValueError(f"unknown variant {name!r}; valid: {valid_names()}")
+        raise ConfigError(f"unknown variant {name!r}; valid: {valid_names()}")
     enc, qubits, out = match.groups()
     return Variant(name, "dense" if enc == "D" else "conv", int(qubits), out)

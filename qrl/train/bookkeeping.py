@@ -14,7 +14,7 @@ import numpy as np
 
 from qrl.train.checkpoint import Checkpoints
 from qrl.train.config import RunConfig
-from qrl.train.control import Diverged, SaveTimer, progress
+from qrl.train.control import SaveTimer, progress
 from qrl.train.logger import RunLogger
 
 SOLVED_WINDOW = 100
@@ -90,19 +90,6 @@ class RunBook:
         self.bar.set_postfix_str(f"fps={self.fps:.0f} return={'/'.join(recent)}", refresh=False)
         self.frames = frames
 
-    @staticmethod
-    def check_finite(loss: np.ndarray, updated: np.ndarray, frames: int,
-                     params: Any = None) -> None:
-        """Raise Diverged when a real update gave a NaN/inf TD loss or parameters."""
-        bad = np.asarray(updated, bool) & ~np.isfinite(np.asarray(loss, np.float64))
-        seeds = [k for k in range(bad.shape[0]) if bad[k].any()]
-        if params is not None:
-            ok = np.asarray(_finite_per_seed(params))
-            seeds = sorted(set(seeds) | {k for k in range(ok.shape[0]) if not ok[k]})
-        if seeds:
-            raise Diverged(f"the TD loss or parameters became NaN/inf for seed(s) {seeds} "
-                           f"by frame {frames}")
-
     def wall_s(self) -> float:
         return self.wall_before + time.time() - self.started
 
@@ -142,6 +129,12 @@ class RunBook:
         self.logger.close()
         self.checkpoints.close()
 
+
+def diverged_seeds(loss: np.ndarray, params: Any) -> list[int]:
+    """Seeds whose TD losses [S, ...] (sums over updates) or parameters are NaN/inf."""
+    loss = np.asarray(loss, np.float64).reshape(np.shape(loss)[0], -1)
+    ok = np.asarray(_finite_per_seed(params)) & np.isfinite(loss).all(axis=1)
+    return [k for k in range(ok.shape[0]) if not ok[k]]
 
 
 @jax.jit

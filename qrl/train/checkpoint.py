@@ -9,6 +9,8 @@ from typing import Any
 import jax
 import orbax.checkpoint as ocp
 
+from qrl.errors import ConfigError
+
 logging.getLogger("absl").setLevel(logging.ERROR)
 
 
@@ -35,15 +37,17 @@ class Checkpoints:
         """The state (shaped like `like`) and meta of `step` (default: the newest)."""
         step = self.latest() if step is None else step
         if step is None:
-            raise ValueError(f"no checkpoint in {self.directory}; start a new run instead")
+            raise ConfigError(f"no checkpoint in {self.directory}; start a new run instead")
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
         args = ocp.args.Composite(state=ocp.args.StandardRestore(abstract),
                                   meta=ocp.args.JsonRestore())
         try:
             restored = self._manager.restore(step, args=args)
-        except Exception as err:  # orbax raises many kinds on a damaged folder
+        except (ValueError, OSError, KeyError, TypeError) as err:
+            # what a damaged (JSON, tensorstore: ValueError; a missing file: OSError) or
+            # foreign (structure mismatch: ValueError, KeyError, TypeError) checkpoint raises
             first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise ValueError(
+            raise ConfigError(
                 f"checkpoint {step} in {self.directory} cannot be read ({first[:200]}); "
                 "delete that step's folder to fall back to an older one, or start a new run"
             ) from None

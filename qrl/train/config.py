@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from qrl.agents.config import DDQNConfig
+from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig
 from qrl.train.seed_axis import SEED_AXES
 
@@ -74,29 +75,31 @@ class RunConfig:
     def load(cls, out: Path) -> RunConfig:
         path = Path(out) / "config.json"
         if not path.is_file():
-            raise ValueError(f"no run folder at {out} (missing config.json); check the path")
+            raise ConfigError(f"no run folder at {out} (missing config.json); check the path")
         try:
             return cls.from_dict(json.loads(path.read_text()))
-        except (json.JSONDecodeError, TypeError, KeyError) as err:
-            raise ValueError(f"{path} is not a qrl run config ({err}); start a new run") from None
+        except ConfigError:
+            raise
+        except (json.JSONDecodeError, TypeError, KeyError, ValueError) as err:
+            raise ConfigError(f"{path} is not a qrl run config ({err}); start a new run") from None
 
     def check(self) -> None:
         """One-line errors for impossible settings."""
         if self.seeds < 1:
-            raise ValueError(f"--seeds must be at least 1, got {self.seeds}")
+            raise ConfigError(f"--seeds must be at least 1, got {self.seeds}")
         if self.total_frames < 1:
-            raise ValueError(f"--frames/--steps must be positive, got {self.total_frames}")
+            raise ConfigError(f"--frames/--steps must be positive, got {self.total_frames}")
         if self.env.backend not in BACKENDS:
-            raise ValueError(f"unknown env backend {self.env.backend!r}; valid: {BACKENDS}")
+            raise ConfigError(f"unknown env backend {self.env.backend!r}; valid: {BACKENDS}")
         if self.env.atari_env not in ATARI_ENVS:
-            raise ValueError(f"unknown --atari-env {self.env.atari_env!r}; valid: "
+            raise ConfigError(f"unknown --atari-env {self.env.atari_env!r}; valid: "
                              f"{', '.join(ATARI_ENVS)}")
         if self.seed_axis not in SEED_AXES:
-            raise ValueError(f"unknown --seed-axis {self.seed_axis!r}; valid: "
+            raise ConfigError(f"unknown --seed-axis {self.seed_axis!r}; valid: "
                              f"{', '.join(SEED_AXES)}")
         if self.env.num_envs < 1:
-            raise ValueError(f"--envs must be at least 1, got {self.env.num_envs}")
+            raise ConfigError(f"--envs must be at least 1, got {self.env.num_envs}")
         if self.chunk_steps < 1 or self.checkpoint_every_chunks < 1:
-            raise ValueError("chunk_steps and checkpoint_every_chunks must be positive")
+            raise ConfigError("chunk_steps and checkpoint_every_chunks must be positive")
         if self.checkpoint_minutes < 0:
-            raise ValueError(f"--checkpoint-minutes must be >= 0, got {self.checkpoint_minutes}")
+            raise ConfigError(f"--checkpoint-minutes must be >= 0, got {self.checkpoint_minutes}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from qrl.errors import ConfigError
 from qrl.train.config import RunConfig
 
 
@@ -13,10 +14,10 @@ def prepare_out(config: RunConfig, out: Path, resume: bool) -> None:
     out = Path(out)
     if resume:
         if not (out / "config.json").is_file():
-            raise ValueError(f"--resume {out}: no run there (missing config.json)")
+            raise ConfigError(f"--resume {out}: no run there (missing config.json)")
         return
     if (out / "config.json").exists():
-        raise ValueError(f"{out} already holds a run; continue it with --resume {out}, "
+        raise ConfigError(f"{out} already holds a run; continue it with --resume {out}, "
                          "or choose another --out")
     config.save(out)
 

@@ -1,0 +1,148 @@
+"""The Double DQN agent (PureJaxRL style): `make_agent(...)` builds, once from the config,
+an `Agent` of pure functions that both training loops use:
+
+    init(key) -> AgentState                       networks, optimiser, replay buffer, key
+    act(params, key, obs[E, ...], epsilon) -> a[E]  epsilon-greedy actions
+    observe(state, batch, first, valid) -> state  store one vector step (`Buffer.add`)
+    learn(state, step) -> state                   the updates due after vector step `step`
+    greedy(params, key, obs[N, ...]) -> a[N]       evaluation actions (eval_epsilon)
+
+`learn` is gated inside the jitted code: it runs `updates_due(step)` updates (one per
+`train_freq` transitions, none before `learning_starts`), each only if the buffer can
+sample, and adds each update's TD loss, mean Q(s, a) and learning rate to `state.stats`,
+the running sums the loops report (and reset) at each finished episode.
+All functions are unbatched (one seed); vmap them over seeds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from qrl.agents.buffers import Buffer, make_buffer
+from qrl.agents.config import DDQNConfig
+from qrl.agents.schedules import (
+    epsilon_from_config,
+    epsilon_greedy,
+    max_updates_per_step,
+    updates_due,
+)
+from qrl.agents.transition_buffer import Transition
+from qrl.agents.update import TrainState, init_train_state, make_optimizer, make_update
+
+if TYPE_CHECKING:
+    from qrl.models.qnetwork import QNetwork
+
+
+@struct.dataclass
+class LearnStats:
+    """Sums over the updates since the last reset (the seed's previous finished episode)."""
+
+    loss: jax.Array
+    q_mean: jax.Array
+    lr: jax.Array
+    updates: jax.Array  # int32
+
+    @staticmethod
+    def zeros() -> LearnStats:
+        z = jnp.zeros((), jnp.float32)
+        return LearnStats(z, z, z, jnp.zeros((), jnp.int32))
+
+
+@struct.dataclass
+class AgentState:
+    """One seed's learner: train state, replay buffer, key and learning statistics."""
+
+    train: TrainState
+    buffer: Any
+    key: jax.Array
+    stats: LearnStats
+
+
+@dataclass(frozen=True, eq=False)
+class Agent:
+    """Pure functions of one seed's agent (see the module doc)."""
+
+    config: DDQNConfig
+    net: QNetwork
+    buffer: Buffer
+    num_envs: int
+    init: Callable[[jax.Array], AgentState]
+    act: Callable[[Any, jax.Array, jax.Array, jax.Array], jax.Array]
+    observe: Callable[[AgentState, Transition, jax.Array, jax.Array], AgentState]
+    learn: Callable[[AgentState, jax.Array], AgentState]
+    greedy: Callable[[Any, jax.Array, jax.Array], jax.Array]
+
+    def epsilon(self, agent_step: jax.Array, episodes: jax.Array) -> jax.Array:
+        """Training epsilon after `agent_step` actions and `episodes` finished episodes."""
+        return epsilon_from_config(self.config, agent_step, episodes)
+
+
+def make_agent(config: DDQNConfig, net: QNetwork, obs_shape: tuple[int, ...],
+               num_envs: int, obs_dtype: Any = jnp.float32) -> Agent:
+    """The Double DQN agent of `net` for `num_envs` envs with observations `obs_shape`."""
+    cfg, E, obs_shape = config, int(num_envs), tuple(obs_shape)
+    buffer = make_buffer(cfg.buffer_size, cfg.batch_size, E, obs_shape, obs_dtype)
+    optimizer = make_optimizer(cfg, cfg.frames_per_update())
+    update = make_update(net.apply, optimizer, cfg)
+    n_valid = net.n_actions
+    choose = jax.vmap(epsilon_greedy, in_axes=(0, 0, None, None))
+    most = max_updates_per_step(E, cfg.train_freq)
+
+    def init(key: jax.Array) -> AgentState:
+        k_net, key = jax.random.split(key)
+        params = net.init(k_net, jnp.zeros((1, *obs_shape), obs_dtype))
+        return AgentState(init_train_state(params, optimizer), buffer.init(), key,
+                          LearnStats.zeros())
+
+    def act(params: Any, key: jax.Array, obs: jax.Array, epsilon: jax.Array) -> jax.Array:
+        chex.assert_rank(obs, len(obs_shape) + 1)
+        chex.assert_shape(obs, (None, *obs_shape))
+        q = net.apply(params, obs)
+        return choose(jax.random.split(key, obs.shape[0]), q, epsilon, n_valid)
+
+    def observe(state: AgentState, batch: Transition, first: jax.Array,
+                valid: jax.Array) -> AgentState:
+        return state.replace(buffer=buffer.add(state.buffer, batch, first, valid))
+
+    def one_update(state: AgentState) -> AgentState:
+        key, k = jax.random.split(state.key)
+        train, m = update(state.train, buffer.sample(state.buffer, k))
+        s = state.stats
+        stats = LearnStats(s.loss + m["loss"], s.q_mean + m["q_mean"], s.lr + m["lr"],
+                           s.updates + 1)
+        return state.replace(train=train, key=key, stats=stats)
+
+    def gated(state: AgentState) -> AgentState:
+        return jax.lax.cond(buffer.can_sample(state.buffer), one_update, lambda s: s, state)
+
+    def learn(state: AgentState, step: jax.Array) -> AgentState:
+        n = updates_due(step, E, cfg.train_freq, cfg.learning_starts)
+        for i in range(most):  # unrolled: inside an XLA loop the CPU convs ran 6x slower
+            state = jax.lax.cond(i < n, gated, lambda s: s, state)
+        return state
+
+    def greedy(params: Any, key: jax.Array, obs: jax.Array) -> jax.Array:
+        return act(params, key, obs, jnp.float32(cfg.eval_epsilon))
+
+    return Agent(cfg, net, buffer, E, init, act, observe, learn, greedy)
+
+
+def reset_stats(stats: LearnStats, where: jax.Array) -> LearnStats:
+    """`stats` zeroed where `where` (a seed's episode just finished)."""
+    return jax.tree.map(lambda x: jnp.where(where, jnp.zeros_like(x), x), stats)
+
+
+def stats_means(stats: LearnStats) -> dict[str, Any]:
+    """Host-side td_loss / mean_q / lr: means over the `updates` summed (None if none)."""
+    n = int(stats.updates)
+    if n == 0:
+        return {"td_loss": None, "mean_q": None, "lr": None, "updates": 0}
+    return {"td_loss": float(stats.loss) / n, "mean_q": float(stats.q_mean) / n,
+            "lr": float(stats.lr) / n, "updates": n}

@@ -1,0 +1,139 @@
+"""The one run driver both loops share: budget, resume, evaluation schedule and seeds,
+checkpoint/stop (signals, wall time, step limit), final evaluation and metric logging.
+
+A loop only supplies a `Stepper`: "advance n vector steps" and "evaluate on fresh envs".
+Clocks: a vector step moves each of a seed's E envs one agent step (`frame_skip` frames),
+so a run of `total_frames` takes exactly ceil(total_frames / (E * frame_skip)) steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from qrl.train.bookkeeping import RunBook
+from qrl.train.checkpoint import Checkpoints
+from qrl.train.config import RunConfig
+from qrl.train.control import Diverged, Interrupted, stop_on_signals
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One finished training episode of seed `seed`, ended by vector step `step`."""
+
+    seed: int
+    step: int
+    episode_return: float
+    length: int
+    epsilon: float
+    stats: dict[str, float | None]  # td_loss, mean_q, lr over the updates since the last
+
+
+@dataclass
+class Advance:
+    """What `Stepper.advance` reports: finished episodes (in order) and diverged seeds."""
+
+    episodes: list[Episode] = field(default_factory=list)
+    diverged: list[int] = field(default_factory=list)
+
+
+class Stepper(Protocol):
+    """A loop's side of a run: a device state plus the two ways it moves."""
+
+    state: Any  # the checkpointed pytree (leaves with a leading seed axis)
+
+    def advance(self, step: int, n: int) -> Advance:
+        """Run vector steps step+1 .. step+n (n <= config.chunk_steps)."""
+        ...
+
+    def evaluate(self, seed: int) -> np.ndarray:
+        """[seeds, eval_episodes] returns on fresh envs at eval_epsilon (no buffer writes)."""
+        ...
+
+    def save_meta(self) -> dict[str, Any]:
+        """JSON-able loop state besides `state` (host env states)."""
+        ...
+
+    def restore(self, state: Any, meta: dict[str, Any]) -> None:
+        """Continue from a checkpoint's state and meta."""
+        ...
+
+
+def frames_per_step(config: RunConfig) -> int:
+    """Emulator frames per seed in one vector step."""
+    return config.env.num_envs * config.agent.frame_skip
+
+
+def total_steps(config: RunConfig) -> int:
+    """Vector steps of the whole run: the budget, exactly (rounded up to whole steps)."""
+    return -(-config.total_frames // frames_per_step(config))
+
+
+def eval_seed(config: RunConfig, step: int, final: bool = False) -> int:
+    """The seed of the evaluation after `step` vector steps (the final one its own)."""
+    state = np.random.SeedSequence([config.seed, step, int(final), 0xE7A1]).generate_state(1)
+    return int(state[0] & 0x7FFFFFFF)
+
+
+def next_chunk(config: RunConfig, step: int, next_eval_step: int | None,
+               stop_at: int | None) -> int:
+    """Steps to run now: to the next chunk boundary, evaluation, stop or end of budget."""
+    n = min(config.chunk_steps - step % config.chunk_steps, total_steps(config) - step)
+    for target in (next_eval_step, stop_at):
+        if target is not None and target > step:
+            n = min(n, target - step)
+    return n
+
+
+def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
+          stop_after_steps: int | None = None) -> dict[str, Any]:
+    """Run (or resume) `stepper` into `out` per `config`; returns results.json's content."""
+    fps, total = frames_per_step(config), total_steps(config)
+    meta: dict[str, Any] = {}
+    if resume:
+        ckpt = Checkpoints(Path(out) / "checkpoints")
+        if ckpt.latest() is not None:
+            state, meta = ckpt.restore(stepper.state)
+            stepper.restore(state, meta)
+        ckpt.close()
+    book = RunBook(config, out, meta or None)
+    step = int(meta.get("step", 0))
+    every = config.eval_every_frames
+    next_eval = int(meta.get("next_eval", every))
+    save_every = config.chunk_steps * config.checkpoint_every_chunks
+    try:
+        with stop_on_signals() as stop:
+            while step < total:
+                eval_step = -(-next_eval // fps) if every else None
+                n = next_chunk(config, step, eval_step, stop_after_steps)
+                result = stepper.advance(step, n)
+                step += n
+                frames = step * fps
+                if result.diverged:
+                    raise Diverged(f"the TD loss or parameters became NaN/inf for seed(s) "
+                                   f"{result.diverged} by frame {frames}")
+                for ep in result.episodes:
+                    book.episode(ep.seed, ep.step * fps, ep.episode_return, ep.length,
+                                 {**ep.stats, "epsilon": ep.epsilon, "fps": round(book.fps, 1)})
+                book.advance(frames)
+                if every and frames >= next_eval:
+                    book.evaluation(frames, stepper.evaluate(eval_seed(config, step)))
+                    while next_eval <= frames:
+                        next_eval += every
+                limit = stop_after_steps is not None and step >= stop_after_steps
+                if (step % save_every == 0 or step == total or stop or limit
+                        or book.save_due()):
+                    book.save(step, stepper.state,
+                              {"step": step, "next_eval": next_eval, **stepper.save_meta()})
+                if stop:
+                    raise Interrupted(f"stopped by signal {stop.signal} at frame {frames}")
+                if limit:
+                    raise Interrupted(f"stopped after {step} steps at frame {frames}")
+        final = stepper.evaluate(eval_seed(config, total, final=True))
+        book.evaluation(book.frames, final)
+        return book.finish(final)
+    finally:
+        book.close()
