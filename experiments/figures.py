@@ -9,16 +9,18 @@ study (a CSV with columns family, qubits, variance, stderr). Missing runs are li
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 from matplotlib import colormaps
 
 from qrl.models.variants import PAPER_VARIANTS
+from qrl.studies.gradient_variance_report import (
+    draw_gradient_variance,
+    find_gradient_csv,
+)
 from qrl.train.plots import (
     DEFAULT_SMOOTH,
     SPREADS,
@@ -29,10 +31,9 @@ from qrl.train.plots import (
     is_hybrid,
     new_figure,
 )
-from qrl.train.runs import FINISHED, Run, find_runs
+from qrl.train.runs import FINISHED, Run, find_runs, pick_runs
 
 PAPER_HYBRIDS = PAPER_VARIANTS
-GV_COLUMNS = ("family", "qubits", "variance")
 GAME_TITLES = {"pong": "Pong", "breakout": "Breakout", "cartpole": "CartPole"}
 
 
@@ -80,21 +81,6 @@ class Report:
     unfinished: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     found: int = 0
-
-
-def pick_runs(runs: Sequence[Run], notes: list[str]) -> dict[tuple[str, str], Run]:
-    """One run per (variant, game): finished before unfinished, then the furthest along."""
-    best: dict[tuple[str, str], Run] = {}
-    for run in runs:
-        key = (run.variant, run.game)
-        if key in best:
-            keep = max(best[key], run, key=lambda r: (r.status == FINISHED, r.frames))
-            other = run if keep is best[key] else best[key]
-            notes.append(f"several runs of {run.label}: using {keep.path}, not {other.path}")
-            best[key] = keep
-        else:
-            best[key] = run
-    return best
 
 
 def variant_styles(variants: Sequence[str]) -> tuple[list, list[str]]:
@@ -164,73 +150,6 @@ def other_games(chosen: dict[tuple[str, str], Run]) -> list[FigureSpec]:
     games = sorted({g for _, g in chosen} - covered)
     return [FigureSpec(g.replace("/", "-"), f"Runs on {g}", (Panel(g, (), lambda v: True),))
             for g in games]
-
-
-def find_gradient_csv(root: Path) -> Path | None:
-    """gradient_variance.csv under root, else the newest *.csv with the study's columns."""
-    if root.is_file():
-        return root if read_gradient_csv(root) else None
-    found = [p for p in root.rglob("*.csv") if read_gradient_csv(p)]
-    if not found:
-        return None
-    named = [p for p in found if p.name == "gradient_variance.csv"]
-    return max(named or found, key=lambda p: p.stat().st_mtime)
-
-
-def read_gradient_csv(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """{family: (qubits, variance, stderr)} sorted by qubits; {} if not such a CSV."""
-    try:
-        with path.open(newline="") as fh:
-            rows = list(csv.DictReader(fh))
-    except (OSError, UnicodeDecodeError, csv.Error):
-        return {}
-    if not rows or not all(c in rows[0] for c in GV_COLUMNS):
-        return {}
-    data: dict[str, list[tuple[float, float, float]]] = {}
-    for row in rows:
-        try:
-            n, var = float(row["qubits"]), float(row["variance"])
-            err = float(row.get("stderr") or 0.0)
-        except (TypeError, ValueError):
-            continue
-        data.setdefault(str(row["family"]), []).append((n, var, err))
-    return {fam: tuple(np.array(c) for c in zip(*sorted(vals), strict=True))
-            for fam, vals in data.items()}
-
-
-def fit_slope(qubits: np.ndarray, variance: np.ndarray) -> tuple[float, float] | None:
-    """(k, c) of variance ~ 2^(c + k n), fitted on log2 variance; None with < 2 positive points."""
-    ok = variance > 0
-    if np.unique(qubits[ok]).size < 2:
-        return None
-    k, c = np.polyfit(qubits[ok], np.log2(variance[ok]), 1)
-    return float(k), float(c)
-
-
-def draw_gradient_variance(path: Path, out: Path) -> Path | None:
-    """Variance of the gradient against qubits on a log axis, each family with its fitted slope."""
-    data = read_gradient_csv(path)
-    if not data:
-        return None
-    fig, (ax,) = new_figure(7.0, 4.8)
-    for family, (n, var, err) in sorted(data.items()):
-        (line,) = ax.plot(n, var, "o", label=family)
-        if np.any(err > 0):
-            ax.errorbar(n, var, yerr=err, fmt="none", color=line.get_color(), capsize=2)
-        if (fit := fit_slope(n, var)) is not None:
-            k, c = fit
-            grid = np.linspace(n.min(), n.max(), 50)
-            ax.plot(grid, 2.0 ** (c + k * grid), "--", color=line.get_color(), alpha=0.7,
-                    label=f"{family} fit: 2^({k:.2f} n)")
-    ax.set_yscale("log")
-    ax.set_xlabel("qubits")
-    ax.set_ylabel("Var[dE/dθ]")
-    ax.set_title("Variance of gradients in quantum DDQN and in random circuits")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize="small")
-    target = out / "gradient_variance.png"
-    fig.savefig(target, dpi=120)
-    return target
 
 
 def make_figures(root: str | Path, out: str | Path, smooth: int = DEFAULT_SMOOTH,

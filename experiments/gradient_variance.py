@@ -12,7 +12,6 @@ deep the McClean circuits must be to reach the 2-design limit (depth_sweep.{csv,
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import platform
@@ -20,6 +19,8 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+
+from qrl.studies.gradient_variance_report import plot_depth_sweep, plot_variance, write_csv
 
 DEFAULT_QUBITS = [2, 4, 6, 8, 10, 12]
 DEFAULT_FAMILIES = ["mcclean", "paper", "released"]
@@ -87,84 +88,12 @@ def validate(args: argparse.Namespace) -> None:
                     min(args.depth_sweep), args.param, args.diff, args.boot)
 
 
-def write_csv(path: Path, rows: Sequence[dict]) -> None:
-    """Rows as CSV, columns in the first row's order."""
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-
-
 def machine() -> str:
     """A one-line description of the host and JAX device."""
     import jax
 
     dev = jax.devices()[0]
     return f"{dev.platform} | {platform.machine()} x{os.cpu_count()} | jax {jax.__version__}"
-
-
-def plot_variance(rows: Sequence[dict], fits: dict, param: str, path: Path) -> None:
-    """Variance on a log axis against qubits, one line per family, the 2^-n reference."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from qrl.studies.gradient_variance import two_design_variance
-
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    all_q = sorted({r["qubits"] for r in rows})
-    for family in dict.fromkeys(r["family"] for r in rows):
-        mine = [r for r in rows if r["family"] == family]
-        label = family
-        if family in fits:
-            label += f" (slope {fits[family]['slope']:.2f} ± {fits[family]['slope_se']:.2g})"
-        ax.errorbar([r["qubits"] for r in mine], [r["variance"] for r in mine],
-                    yerr=[r["stderr"] for r in mine], marker="o", capsize=3, label=label)
-    q = np.linspace(min(all_q), max(all_q), 100)
-    ax.plot(q, 2.0 ** -q, "k--", lw=1, label=r"$2^{-n}$ (slope -1)")
-    if param == "first" and any(r["family"] == "mcclean" for r in rows):
-        qi = np.asarray(all_q)
-        ax.plot(qi, two_design_variance(qi, param), "k:", lw=1,
-                label=r"2-design limit $2^n / (3 (4^n - 1))$")
-    ax.set_yscale("log")
-    ax.set_xlabel("qubits")
-    ax.set_ylabel(r"Var[$\partial \langle Z_0\rangle / \partial\theta$]")
-    what = "first trainable weight" if param == "first" else "mean over trainable weights"
-    ax.set_title(f"Variance of gradients ({what})")
-    ax.set_xticks(all_q)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
-
-
-def plot_depth_sweep(rows: Sequence[dict], path: Path) -> None:
-    """Variance / 2-design limit against McClean depth, one line per qubit count."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    for n in dict.fromkeys(r["qubits"] for r in rows):
-        mine = [r for r in rows if r["qubits"] == n]
-        ax.errorbar([r["depth"] for r in mine], [r["ratio"] for r in mine],
-                    yerr=[r["stderr"] / r["two_design"] for r in mine], marker="o", capsize=3,
-                    label=f"{n} qubits")
-    ax.axhline(1.0, color="k", ls="--", lw=1, label="2-design limit")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("McClean layers")
-    ax.set_ylabel("variance / 2-design limit")
-    ax.set_title("Depth for McClean circuits to approach a 2-design")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
 
 
 def main(argv: Sequence[str] | None = None) -> None:

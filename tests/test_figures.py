@@ -158,14 +158,23 @@ def write_gradient_csv(path: Path) -> Path:
 
 
 def test_gradient_csv_fit_recovers_slope(tmp_path):
-    data = figures_cli.read_gradient_csv(write_gradient_csv(tmp_path / "gv" / "out.csv"))
-    k, c = figures_cli.fit_slope(*data["mcclean"][:2])
+    from qrl.studies.gradient_variance import fit_log2_slope
+    from qrl.studies.gradient_variance_report import (
+        find_gradient_csv,
+        fit_slope,
+        read_gradient_csv,
+    )
+
+    data = read_gradient_csv(write_gradient_csv(tmp_path / "gv" / "out.csv"))
+    k, c = fit_slope(*data["mcclean"])
     assert k == pytest.approx(-1.0) and c == pytest.approx(0.0, abs=1e-9)
-    k_flat, _ = figures_cli.fit_slope(*data["paper-Q"][:2])
+    assert k == pytest.approx(fit_log2_slope(*data["mcclean"])["slope"])  # the study's fit
+    assert fit_slope(*data["mcclean"][:2]) == pytest.approx((k, c))  # no errors: equal weights
+    k_flat, _ = fit_slope(*data["paper-Q"])
     assert k_flat == pytest.approx(0.0, abs=1e-9)
     (tmp_path / "other.csv").write_text("a,b\n1,2\n")
-    assert figures_cli.read_gradient_csv(tmp_path / "other.csv") == {}
-    assert figures_cli.find_gradient_csv(tmp_path) == tmp_path / "gv" / "out.csv"
+    assert read_gradient_csv(tmp_path / "other.csv") == {}
+    assert find_gradient_csv(tmp_path) == tmp_path / "gv" / "out.csv"
 
 
 def test_figures_from_a_partial_sweep(tmp_path, capsys):

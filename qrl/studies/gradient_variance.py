@@ -173,15 +173,16 @@ def variance_estimate(grads: np.ndarray, n_boot: int = 200, seed: int = 0) -> tu
 
 
 def fit_log2_slope(qubits: Sequence[float], variance: Sequence[float],
-                   stderr: Sequence[float]) -> dict:
-    """Weighted least squares of log2(variance) = intercept + slope * qubits.
+                   stderr: Sequence[float] | None) -> dict:
+    """Weighted least squares of log2(variance) = intercept + slope * qubits (equal weights
+    when `stderr` is None).
 
     Errors on log2 var are stderr / (var ln 2).  The slope's standard error is the formal one,
     inflated by sqrt(reduced chi^2) when that exceeds 1 (scatter beyond the stated errors).
     """
     x = np.asarray(qubits, np.float64)
     v = np.asarray(variance, np.float64)
-    s = np.asarray(stderr, np.float64)
+    s = v / np.log(2) if stderr is None else np.asarray(stderr, np.float64)  # weights 1
     if x.size < 2 or np.unique(x).size < 2:
         raise ValueError(f"a slope needs at least 2 distinct qubit counts, got {x.tolist()}")
     if np.any(v <= 0) or np.any(s <= 0):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -191,3 +192,18 @@ def find_runs(root: str | Path) -> list[Run]:
         return []
     dirs = sorted({p.parent for p in root.rglob("config.json")})
     return [load_run(d) for d in dirs]
+
+
+def pick_runs(runs: Sequence[Run], notes: list[str]) -> dict[tuple[str, str], Run]:
+    """One run per (variant, game): finished before unfinished, then the furthest along."""
+    best: dict[tuple[str, str], Run] = {}
+    for run in runs:
+        key = (run.variant, run.game)
+        if key in best:
+            keep = max(best[key], run, key=lambda r: (r.status == FINISHED, r.frames))
+            other = run if keep is best[key] else best[key]
+            notes.append(f"several runs of {run.label}: using {keep.path}, not {other.path}")
+            best[key] = keep
+        else:
+            best[key] = run
+    return best
