@@ -58,9 +58,15 @@ def make_buffer(capacity: int, batch_size: int, num_envs: int, obs_shape: tuple[
         raise ConfigError(f"replay capacity {capacity} is smaller than --envs {num_envs}")
 
     def check(batch: Transition, first: jax.Array, valid: jax.Array) -> None:
-        chex.assert_shape(batch.obs, (num_envs, *obs_shape))
+        chex.assert_tree_shape_prefix(batch, (num_envs,))
+        chex.assert_shape([batch.obs, batch.next_obs], (num_envs, *obs_shape))
         chex.assert_shape([batch.action, batch.reward, batch.terminated, batch.truncated,
                            first, valid], (num_envs,))
+
+    def checked(batch: Transition) -> Transition:
+        chex.assert_tree_shape_prefix(batch, (batch_size,))
+        chex.assert_shape([batch.obs, batch.next_obs], (batch_size, *obs_shape))
+        return batch
 
     if kind == "frames":
         frame_shape, stack = obs_shape[:2], obs_shape[2]
@@ -82,7 +88,7 @@ def make_buffer(capacity: int, batch_size: int, num_envs: int, obs_shape: tuple[
         except ValueError as err:
             raise ConfigError(str(err)) from None
         return Buffer(kind, init_frames, add_frames,
-                      lambda s, k: fbuf.sample(s, k, batch_size),
+                      lambda s, k: checked(fbuf.sample(s, k, batch_size)),
                       lambda s: fbuf.can_sample(s, batch_size), cut_frames)
 
     def init_transitions() -> tbuf.TransitionBufferState:
@@ -95,5 +101,5 @@ def make_buffer(capacity: int, batch_size: int, num_envs: int, obs_shape: tuple[
         return tbuf.add(state, batch, valid)
 
     return Buffer(kind, init_transitions, add_transitions,
-                  lambda s, k: tbuf.sample(s, k, batch_size),
+                  lambda s, k: checked(tbuf.sample(s, k, batch_size)),
                   lambda s: tbuf.can_sample(s, batch_size), lambda s: s)

@@ -14,6 +14,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from qrl.errors import ConfigError
 from qrl.train.bookkeeping import RunBook
 from qrl.train.checkpoint import Checkpoints
 from qrl.train.config import RunConfig
@@ -96,7 +97,14 @@ def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
     if resume:
         ckpt = Checkpoints(Path(out) / "checkpoints")
         if ckpt.latest() is not None:
-            state, meta = ckpt.restore(stepper.state)
+            try:
+                state, meta = ckpt.restore(stepper.state)
+            except ConfigError:
+                if not hasattr(stepper, "legacy"):
+                    raise
+                like, convert = stepper.legacy()  # a checkpoint of an earlier layout
+                state, meta = ckpt.restore(like)
+                state = convert(state)
             stepper.restore(state, meta)
         ckpt.close()
     book = RunBook(config, out, meta or None)
