@@ -31,7 +31,9 @@ from qrl.quantum.simulate import (
 METHODS = ("auto", "heisenberg", "blocks", "pairs")
 DEFAULT_BLOCK_QUBITS = 4
 BLOCKS_FROM_QUBITS = 8  # "auto": below this, per-op passes win (matrix building dominates)
-HEISENBERG_BELOW_QUBITS = 8  # "auto": below this, fold the trainable suffix into one U
+HEISENBERG_BELOW_QUBITS = 7  # "auto": below this, fold the trainable suffix into one U (measured
+# crossover on the 2-core CPU: 6 qubits 5.0 vs 7.1 ms gradient, 7 qubits 21.7 vs 17.4 ms;
+# kept on other backends too: unmeasured there, dense d x d products suit them)
 
 
 def statevector_method(n_qubits: int) -> str:

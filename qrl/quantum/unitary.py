@@ -1,11 +1,11 @@
 """The dense 2^n x 2^n unitary of a run of layers, built from moments in a few big ops.
 
-The layers' fused 4x4 ops (fusion.py) are scheduled into moments, sets of ops on disjoint
-qubits.  A moment's matrix is the Kronecker product of its ops (identity on idle qubits),
-M[i, j] = prod_k op_k[sub_k(i), sub_k(j)] * [i and j agree on the idle qubits], which is
-one gather from the stacked op entries with a static index table, for every moment at
-once.  The moments are then multiplied by a tree of batched matmuls (log2 of their
-count), so the traced program stays a few dozen operations however deep the run is.
+The layers' fused 4x4 ops (fusion.py, built here with elementwise products) are scheduled
+into moments, sets of ops on disjoint qubits.  A moment's matrix is the Kronecker product
+of its ops (identity on idle qubits): each op's 4x4 is broadcast onto its qubits' row and
+column axes of a (2,)*2n tensor and multiplied, one elementwise loop whose VJP is a few
+reductions (a gather from a static index table was tried: its scatter-add VJP cost 2x).
+The moments are multiplied by a tree of batched matmuls (log2 of their count).
 """
 
 from __future__ import annotations
@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
+from qrl.quantum.fusion import FusedLayer
+from qrl.quantum.qubitwise import mul2
 from qrl.quantum.simulate import LayerPlan
 
 HIGHEST = jax.lax.Precision.HIGHEST
@@ -41,51 +42,72 @@ def schedule(pairs: list[tuple[int, int]]) -> list[list[int]]:
 
 @dataclass(frozen=True, eq=False)
 class MomentPlan:
-    """Static tables turning the stacked op entries into every moment's 2^n x 2^n matrix."""
+    """The unrolled ops of a run of layers, scheduled into moments."""
 
     n_qubits: int
     layers: tuple[LayerPlan, ...]
-    table: np.ndarray  # [K, S, d, d] index into concat(op entries, [1, 0])
-    n_entries: int     # 16 x number of ops
+    pairs: tuple[tuple[int, int], ...]  # each unrolled op's qubits (its 4x4 frame)
+    moments: tuple[tuple[int, ...], ...]
 
     @property
     def n_moments(self) -> int:
-        return self.table.shape[0]
+        return len(self.moments)
 
 
 def make_moment_plan(layers: tuple[LayerPlan, ...], n_qubits: int) -> MomentPlan:
     """Schedule the unrolled ops of `layers` (repeats included) into moments."""
-    pairs = [pair for lp in layers for _ in range(lp.slots.shape[0]) for pair in lp.fused.qubits]
-    moments = schedule(pairs) or [[]]
-    d = 2**n_qubits
-    index = np.arange(d)
-    bits = (index[:, None] >> (n_qubits - 1 - np.arange(n_qubits))[None]) & 1  # [d, n]
-    one, zero = 16 * len(pairs), 16 * len(pairs) + 1
-    width = max(len(m) for m in moments) + 1  # + the idle-qubit mask
-    table = np.full((len(moments), width, d, d), one, dtype=np.int32)
-    for k, ops in enumerate(moments):
-        idle = np.ones(n_qubits, bool)
-        for s, o in enumerate(ops):
-            a, b = pairs[o]
-            idle[[a, b]] = False
-            row = 2 * bits[:, a] + bits[:, b]
-            table[k, s] = 16 * o + 4 * row[:, None] + row[None, :]
-        agree = (bits[:, None, idle] == bits[None, :, idle]).all(-1)
-        table[k, -1] = np.where(agree, one, zero)
-    return MomentPlan(n_qubits, layers, table, 16 * len(pairs))
+    pairs = tuple(p for lp in layers for _ in range(lp.slots.shape[0]) for p in lp.fused.qubits)
+    moments = tuple(tuple(m) for m in schedule(list(pairs))) or ((),)
+    return MomentPlan(n_qubits, layers, pairs, moments)
 
 
-def op_entries(plan: MomentPlan, flat: jnp.ndarray, dtype) -> jnp.ndarray:
-    """Every op's 4x4 matrix, unrolled in application order, flattened, plus [1, 0]."""
+def op_matrices(fused: FusedLayer, angles: jnp.ndarray, dtype) -> jnp.ndarray:
+    """fusion.FusedLayer.op_matrices with elementwise 4x4 products (no tiny dots)."""
+    theta = angles[fused.angle_index] if angles.shape[0] else jnp.zeros(
+        fused.a.shape, angles.dtype)
+    half = theta * jnp.asarray(fused.a / 2, theta.dtype)
+    phase = jnp.exp(1j * (theta * jnp.asarray(fused.b, theta.dtype))).astype(dtype)
+    gen = jnp.asarray(fused.generator, dtype)
+    eye = jnp.eye(4, dtype=dtype)
+    rot = (jnp.cos(half).astype(dtype)[:, None, None] * eye
+           - 1j * jnp.sin(half).astype(dtype)[:, None, None] * gen)
+    mats = jnp.where(fused.constant[:, None, None], gen, phase[:, None, None] * rot)
+    sel = jnp.concatenate([mats, eye[None]], axis=0)[fused.members]  # member 0 first
+    while sel.shape[1] > 1:
+        sel = mul2(sel[:, 1::2], sel[:, 0::2])
+    return sel[:, 0]
+
+
+def unrolled_ops(plan: MomentPlan, flat: jnp.ndarray, dtype) -> jnp.ndarray:
+    """Every op's 4x4 matrix [n_ops, 4, 4], unrolled in application order."""
     parts, start = [], 0
     for lp in plan.layers:
         r, p = lp.slots.shape
         angles = flat[start:start + r * p].reshape(r, p)
         start += r * p
-        mats = jax.vmap(lambda a, lp=lp: lp.fused.op_matrices(a, dtype))(angles)
-        parts.append(mats.reshape(-1))
-    parts.append(jnp.asarray([1, 0], dtype))
-    return jnp.concatenate(parts)
+        mats = jax.vmap(lambda a, lp=lp: op_matrices(lp.fused, a, dtype))(angles)
+        parts.append(mats.reshape(-1, 4, 4))
+    return jnp.concatenate(parts) if parts else jnp.zeros((0, 4, 4), dtype)
+
+
+def kron_moment(plan: MomentPlan, ops: jnp.ndarray, moment: tuple[int, ...],
+                dtype) -> jnp.ndarray:
+    """One moment's 2^n x 2^n matrix: its ops broadcast onto (row qubits, column qubits)
+    axes and multiplied, identity on idle qubits (one fused elementwise loop)."""
+    n = plan.n_qubits
+    m = jnp.ones((1,) * (2 * n), dtype)
+    idle = set(range(n))
+    for o in moment:
+        a, b = plan.pairs[o]
+        idle -= {a, b}
+        t = ops[o].reshape(2, 2, 2, 2)  # [row a, row b, col a, col b]
+        if a > b:
+            t, a, b = t.transpose(1, 0, 3, 2), b, a
+        m = m * t.reshape([2 if ax in (a, b, n + a, n + b) else 1 for ax in range(2 * n)])
+    for q in sorted(idle):
+        eye = jnp.eye(2, dtype=dtype)
+        m = m * eye.reshape([2 if ax in (q, n + q) else 1 for ax in range(2 * n)])
+    return m.reshape(2**n, 2**n)
 
 
 def tree_product(mats: jnp.ndarray) -> jnp.ndarray:
@@ -100,6 +122,5 @@ def tree_product(mats: jnp.ndarray) -> jnp.ndarray:
 def moment_unitary(plan: MomentPlan, flat: jnp.ndarray, dtype) -> jnp.ndarray:
     """U [2^n, 2^n] of the layers from their flattened angles (layer by layer, repeat by
     repeat, as `heisenberg.flat_layer` orders them)."""
-    entries = op_entries(plan, flat, dtype)
-    moments = jnp.prod(entries[plan.table], axis=1)  # [K, d, d]
-    return tree_product(moments)
+    ops = unrolled_ops(plan, flat, dtype)
+    return tree_product(jnp.stack([kron_moment(plan, ops, m, dtype) for m in plan.moments]))
