@@ -111,22 +111,25 @@ def make_agent(config: DDQNConfig, net: QNetwork, obs_shape: tuple[int, ...],
                 valid: jax.Array) -> AgentState:
         return state.replace(buffer=buffer.add(state.buffer, batch, first, valid))
 
-    def one_update(state: AgentState) -> AgentState:
-        key, k = jax.random.split(state.key)
-        train, m = update(state.train, buffer.sample(state.buffer, k))
-        s = state.stats
-        stats = LearnStats(s.loss + m["loss"], s.q_mean + m["q_mean"], s.lr + m["lr"],
-                           s.updates + 1)
-        return state.replace(train=train, key=key, stats=stats)
-
-    def gated(state: AgentState) -> AgentState:
-        return jax.lax.cond(buffer.can_sample(state.buffer), one_update, lambda s: s, state)
-
     def learn(state: AgentState, step: jax.Array) -> AgentState:
+        """The buffer is only read: it stays out of the conditionals' outputs (no copies)."""
         n = updates_due(step, E, cfg.train_freq, cfg.learning_starts)
+        ready = buffer.can_sample(state.buffer)
+
+        def one_update(c: tuple) -> tuple:
+            train, key, s = c
+            key, k = jax.random.split(key)
+            train, m = update(train, buffer.sample(state.buffer, k))
+            return train, key, LearnStats(s.loss + m["loss"], s.q_mean + m["q_mean"],
+                                          s.lr + m["lr"], s.updates + 1)
+
+        def gated(c: tuple) -> tuple:
+            return jax.lax.cond(ready, one_update, lambda c: c, c)
+
+        c = (state.train, state.key, state.stats)
         for i in range(most):  # unrolled: inside an XLA loop the CPU convs ran 6x slower
-            state = jax.lax.cond(i < n, gated, lambda s: s, state)
-        return state
+            c = jax.lax.cond(i < n, gated, lambda c: c, c)
+        return state.replace(train=c[0], key=c[1], stats=c[2])
 
     def greedy(params: Any, key: jax.Array, obs: jax.Array) -> jax.Array:
         return act(params, key, obs, jnp.float32(cfg.eval_epsilon))
