@@ -168,6 +168,6 @@ def test_jax_path_never_imports_ale_py(tmp_path):
             "/ 'r'); from qrl.train.host_loop import HostStepper; HostStepper(config("
             "'gymnasium')); print('ale_py' in sys.modules)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                            timeout=300)
+                            timeout=900)  # ~30 s alone; generous for a loaded machine
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.strip().splitlines()[-1] == "False"
