@@ -7,6 +7,7 @@ from pathlib import Path
 
 from experiments._cli import Parser, guarded
 from qrl.analysis.learning_table import learning_row, markdown
+from qrl.errors import ConfigError
 
 
 def main() -> int:
@@ -17,7 +18,7 @@ def main() -> int:
     args = p.parse_args()
     for run in args.runs:
         if not (run / "config.json").is_file():
-            raise ValueError(f"no run folder at {run} (missing config.json); check the path")
+            raise ConfigError(f"no run folder at {run} (missing config.json); check the path")
     marks = tuple(args.marks)
     print(markdown([learning_row(run, marks) for run in args.runs], marks))
     return 0

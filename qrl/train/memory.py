@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 
 from qrl.agents import frame_buffer as fbuf
+from qrl.errors import ConfigError
 
 FIT_FRACTION = 0.8   # an explicit --buffer is refused above this share of free memory
 AUTO_FRACTION = 0.5  # --buffer auto leaves half for XLA and checkpoint writes (a save
@@ -41,7 +42,7 @@ def auto_buffer(wanted: int, seeds: int, num_envs: int,
     per_frame = fbuf.memory_bytes(num_envs, num_envs) / num_envs
     fit = int(AUTO_FRACTION * avail / (seeds * per_frame)) // 10_000 * 10_000
     if fit < MIN_AUTO:
-        raise ValueError(
+        raise ConfigError(
             f"even {MIN_AUTO:,} replay frames per seed do not fit in the "
             f"{avail / 2**30:.1f} GiB available for {seeds} seeds; use fewer --seeds")
     return fit, (f"replay buffer: {fit:,} frames per seed (auto: {wanted:,} would need "
@@ -53,7 +54,7 @@ def check_fits(capacity: int, seeds: int, num_envs: int, avail: int | None) -> N
     """Refuse a replay buffer that cannot fit in this machine's memory."""
     need = seeds * fbuf.memory_bytes(capacity, num_envs)
     if avail is not None and need > FIT_FRACTION * avail:
-        raise ValueError(
+        raise ConfigError(
             f"the replay buffers need {need / 2**30:.1f} GiB ({seeds} seeds x "
             f"{capacity:,} frames x 7 KB) but {avail / 2**30:.1f} GiB is free; "
             "pass a smaller --buffer (or --buffer auto) or fewer --seeds"
