@@ -108,19 +108,21 @@ def order_key(variant: str) -> tuple:
     return (1 if is_hybrid(variant) else 2, 0, variant)
 
 
-def draw_figure(spec: FigureSpec, chosen: dict[tuple[str, str], Run], out: Path,
+def draw_figure(spec: FigureSpec, chosen: dict[tuple[str, str, str], Run], out: Path,
                 smooth: int, spread: str, report: Report) -> Path | None:
     """One figure file, or None if none of its runs has data."""
     fig, axes = new_figure(7.5 * len(spec.panels), 4.8, len(spec.panels))
     drew = False
     for ax, panel in zip(axes, spec.panels, strict=True):
-        runs = sorted((r for (v, g), r in chosen.items() if g == panel.game and panel.keep(v)),
+        runs = sorted((r for (v, g, _), r in chosen.items() if g == panel.game and panel.keep(v)),
                       key=lambda r: order_key(r.variant))
         for name in panel.expected:
-            if (name, panel.game) not in chosen:
+            if not any(k[:2] == (name, panel.game) for k in chosen):
                 report.missing.append(f"{name}-{panel.game}")
-        labels = [r.variant if r.status == FINISHED else f"{r.variant} ({r.status})"
-                  for r in runs]
+        names = [r.variant if r.protocol == "paper" else f"{r.variant}, {r.protocol}"
+                 for r in runs]
+        labels = [n if r.status == FINISHED else f"{n} ({r.status})"
+                  for n, r in zip(names, runs, strict=True)]
         colors, styles = variant_styles([r.variant for r in runs])
         drawn = draw_runs(ax, runs, smooth, spread, labels, colors, styles)
         for run in runs:
@@ -144,10 +146,10 @@ def draw_figure(spec: FigureSpec, chosen: dict[tuple[str, str], Run], out: Path,
     return path
 
 
-def other_games(chosen: dict[tuple[str, str], Run]) -> list[FigureSpec]:
+def other_games(chosen: dict[tuple[str, str, str], Run]) -> list[FigureSpec]:
     """A figure for each game the paper's figures do not cover (e.g. MinAtar)."""
     covered = {p.game for spec in FIGURES for p in spec.panels}
-    games = sorted({g for _, g in chosen} - covered)
+    games = sorted({k[1] for k in chosen} - covered)
     return [FigureSpec(g.replace("/", "-"), f"Runs on {g}", (Panel(g, (), lambda v: True),))
             for g in games]
 

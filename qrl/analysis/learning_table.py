@@ -5,11 +5,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from qrl.train.runs import config_game, load_config, load_metrics, load_results, series
+from qrl.train.runs import (
+    config_game,
+    load_config,
+    load_metrics,
+    load_results,
+    protocol_of,
+    series,
+)
 
 RANDOM_EPISODES = 10  # the first training episodes, played at epsilon ~1
 WINDOW = 100          # the trailing window of training episodes
@@ -35,16 +41,6 @@ class LearningRow:
         if self.last100 is None or not self.random_play:
             return None
         return self.last100 / self.random_play
-
-
-def protocol_of(config: dict[str, Any]) -> str:
-    """"paper", "released" or "dopamine" from the agent settings a run saved."""
-    agent = config.get("agent", {})
-    if agent.get("optimizer") == "rmsprop":
-        return "dopamine"
-    if agent.get("target_update") == "soft+hard":
-        return "released"
-    return "paper"
 
 
 def trailing_mean(frames: np.ndarray, returns: np.ndarray, mark: float,

@@ -171,8 +171,26 @@ class Run:
         return None
 
     @property
+    def protocol(self) -> str:
+        """The agent's hyper-parameters: "paper", "released" or "dopamine"."""
+        return protocol_of(self.config)
+
+    @property
     def label(self) -> str:
-        return f"{self.variant}-{self.game}"
+        extra = "" if self.protocol == "paper" else f" ({self.protocol})"
+        return f"{self.variant}-{self.game}{extra}"
+
+
+def protocol_of(config: dict[str, Any]) -> str:
+    """"paper", "released" or "dopamine" from the agent settings a run saved."""
+    agent = config.get("agent", {})
+    if not isinstance(agent, dict):
+        return "paper"
+    if agent.get("optimizer") == "rmsprop":
+        return "dopamine"
+    if agent.get("target_update") == "soft+hard":
+        return "released"
+    return "paper"
 
 
 def load_run(run_dir: str | Path) -> Run:
@@ -194,11 +212,12 @@ def find_runs(root: str | Path) -> list[Run]:
     return [load_run(d) for d in dirs]
 
 
-def pick_runs(runs: Sequence[Run], notes: list[str]) -> dict[tuple[str, str], Run]:
-    """One run per (variant, game): finished before unfinished, then the furthest along."""
-    best: dict[tuple[str, str], Run] = {}
+def pick_runs(runs: Sequence[Run], notes: list[str]) -> dict[tuple[str, str, str], Run]:
+    """One run per (variant, game, protocol): finished before unfinished, then the furthest
+    along."""
+    best: dict[tuple[str, str, str], Run] = {}
     for run in runs:
-        key = (run.variant, run.game)
+        key = (run.variant, run.game, run.protocol)
         if key in best:
             keep = max(best[key], run, key=lambda r: (r.status == FINISHED, r.frames))
             other = run if keep is best[key] else best[key]
