@@ -12,6 +12,7 @@ JSON line: frames/s summed over seeds, per seed, and per CPU core, beside the pa
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import tempfile
@@ -35,7 +36,8 @@ def measure(variant: str, seeds: int, steps: int, warmup: int) -> dict:
                                 str(seeds), "--frames", str(4 * total), "--learning-starts",
                                 "64", "--buffer", "5000", "--eval-episodes", "1",
                                 "--eval-max-steps", "1", "--no-tensorboard"])
-    config = config_from_args(args)
+    # progress (what the timer reads) is reported once per chunk: 100-step chunks
+    config = dataclasses.replace(config_from_args(args), chunk_steps=100)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         prepare_out(config, out, False)
