@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+import jax
 import numpy as np
 
 from qrl.errors import ConfigError
@@ -97,6 +98,12 @@ def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
     if resume:
         ckpt = Checkpoints(Path(out) / "checkpoints")
         if ckpt.latest() is not None:
+            # restore into shapes only, and let the fresh state go first: a resumed Atari
+            # run held three copies of its buffer (13.3 GB peak for a 5.3 GB one, OOM)
+            stepper.state = jax.tree.map(
+                lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype,
+                                               sharding=getattr(x, "sharding", None)),
+                stepper.state)
             try:
                 state, meta = ckpt.restore(stepper.state)
             except ConfigError:

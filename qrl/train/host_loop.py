@@ -95,7 +95,8 @@ class HostStepper:
         self._learn = jax.jit(learn, donate_argnums=0)
         self._reset_stats = jax.jit(lambda s, ended: s.replace(
             stats=jax.vmap(reset_stats)(s.stats, ended)))
-        self._cut = jax.jit(jax.vmap(lambda s: s.replace(buffer=agent.buffer.cut(s.buffer))))
+        self._cut = jax.jit(jax.vmap(lambda s: s.replace(buffer=agent.buffer.cut(s.buffer))),
+                            donate_argnums=0)  # in place: no second copy of the buffer
         self._epsilon = jax.jit(jax.vmap(agent.epsilon, in_axes=(None, 0)))
         self.state = shard_seeds(jax.jit(jax.vmap(agent.init))(seed_keys(config)), S)
         self.obs = self.env.reset()
