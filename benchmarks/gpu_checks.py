@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.simulator import compiled, machine, median_time
+from benchmarks.simulator import compiled, machine, time_forward_and_grad
 from qrl.quantum import build_circuit
 from qrl.quantum.engines import DEFAULT_BLOCK_QUBITS
 
@@ -233,15 +233,7 @@ def sim_timing(circuit, engine: str, batch: int, seeds: int | None, repeats: int
         run = jax.vmap(run)
         inputs = jnp.broadcast_to(inputs, (seeds, *inputs.shape))
         weights = jnp.broadcast_to(weights, (seeds, *weights.shape))
-    forward = jax.jit(run)
-    grad = jax.jit(jax.grad(lambda i, w: run(i, w).sum(), argnums=(0, 1)))
-    t = time.perf_counter()
-    jax.block_until_ready(forward(inputs, weights))
-    jax.block_until_ready(grad(inputs, weights))
-    compile_s = time.perf_counter() - t
-    args = (inputs, weights)
-    return {"compile_s": round(compile_s, 3), "forward_s": median_time(forward, args, repeats),
-            "grad_s": median_time(grad, args, repeats)}
+    return time_forward_and_grad(run, inputs, weights, repeats)
 
 
 def simulator_timing(sizes: Sizes) -> Iterator[dict]:

@@ -57,21 +57,27 @@ def bench(n_qubits: int, diff: str, batch: int, actions: int, repeats: int, arch
     rng = np.random.default_rng(0)
     inputs = jnp.asarray(rng.uniform(-np.pi, np.pi, (batch, circuit.n_inputs)), jnp.float32)
     weights = jnp.asarray(rng.uniform(0, 2 * np.pi, circuit.n_weights), jnp.float32)
+    return {
+        "qubits": n_qubits, "diff": diff, "arch": arch, "batch": batch, "readouts": actions,
+        "gates": circuit.gate_count(), "fuse": fuse, "method": method,
+        "block_qubits": block_qubits if method == "blocks" else None,
+        **time_forward_and_grad(run, inputs, weights, repeats),
+        "machine": machine(),
+    }
+
+
+def time_forward_and_grad(run, inputs, weights, repeats: int) -> dict:
+    """compile_s (forward + gradient), forward_s and grad_s (medians) of `run(inputs,
+    weights)`; the gradient is that of the readouts' sum w.r.t. inputs and weights."""
     forward = jax.jit(run)
     grad = jax.jit(jax.grad(lambda i, w: run(i, w).sum(), argnums=(0, 1)))
     t = time.perf_counter()
     jax.block_until_ready(forward(inputs, weights))
     jax.block_until_ready(grad(inputs, weights))
     compile_s = time.perf_counter() - t
-    return {
-        "qubits": n_qubits, "diff": diff, "arch": arch, "batch": batch, "readouts": actions,
-        "gates": circuit.gate_count(), "fuse": fuse, "method": method,
-        "block_qubits": block_qubits if method == "blocks" else None,
-        "compile_s": round(compile_s, 3),
-        "forward_s": median_time(forward, (inputs, weights), repeats),
-        "grad_s": median_time(grad, (inputs, weights), repeats),
-        "machine": machine(),
-    }
+    args = (inputs, weights)
+    return {"compile_s": round(compile_s, 3), "forward_s": median_time(forward, args, repeats),
+            "grad_s": median_time(grad, args, repeats)}
 
 
 def main(argv: list[str] | None = None) -> None:
