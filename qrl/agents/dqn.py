@@ -123,12 +123,9 @@ def make_agent(config: DDQNConfig, net: QNetwork, obs_shape: tuple[int, ...],
             return train, key, LearnStats(s.loss + m["loss"], s.q_mean + m["q_mean"],
                                           s.lr + m["lr"], s.updates + 1)
 
-        def gated(c: tuple) -> tuple:
-            return jax.lax.cond(ready, one_update, lambda c: c, c)
-
         c = (state.train, state.key, state.stats)
         for i in range(most):  # unrolled: inside an XLA loop the CPU convs ran 6x slower
-            c = jax.lax.cond(i < n, gated, lambda c: c, c)
+            c = jax.lax.cond((i < n) & ready, one_update, lambda c: c, c)
         return state.replace(train=c[0], key=c[1], stats=c[2])
 
     def greedy(params: Any, key: jax.Array, obs: jax.Array) -> jax.Array:
