@@ -187,3 +187,20 @@ def test_host_steps_never_copy_the_replay_buffer():
     found = s.advance(1, 60)  # CartPole episodes end within 60 random steps
     assert found.episodes, "no episode finished: the stats reset was not exercised"
     assert _buffer_pointers(s) == before
+
+
+def test_host_seed_by_seed_updates_equal_the_batched_ones():
+    """`--seed-axis unroll/map` (seeds one by one: batches drawn ahead over all seeds, updates
+    gated by a select) train exactly as `vmap` (agent.learn: sample and update inside a
+    cond), with 6 envs and train_freq 4 so that a call is due 1 or 2 updates of 2."""
+    runs = {}
+    for axis in ("vmap", "unroll", "map"):
+        s = stepper(config("gymnasium", envs=6, seed_axis=axis))
+        s.advance(0, 12)
+        runs[axis] = s.state
+    assert int(runs["vmap"].stats.updates.sum()) > 0
+    for axis in ("unroll", "map"):
+        chex.assert_trees_all_close(runs[axis].train.params, runs["vmap"].train.params,
+                                    atol=1e-6)
+        np.testing.assert_array_equal(runs[axis].key, runs["vmap"].key)
+        np.testing.assert_array_equal(runs[axis].stats.updates, runs["vmap"].stats.updates)

@@ -116,6 +116,24 @@ def test_bad_shot_counts_are_config_errors():
     assert parser().parse_args(["--shots", "1_000"]).shots == 1000
 
 
+def test_minatar_cli_passes_shots_to_the_run_config(monkeypatch, tmp_path):
+    """`experiments.minatar --shots N` reaches the model config (and left out stays exact)."""
+    import sys
+
+    import qrl.train.runner as runner
+    from experiments import minatar
+    from experiments._cli import guarded
+
+    seen = []
+    monkeypatch.setattr(runner, "run", lambda config, out, resume=False: seen.append(
+        config) or {"finished": True})
+    for argv, want in ((["--shots", "250"], 250), ([], None)):
+        monkeypatch.setattr(sys, "argv", ["minatar", *argv, "--out", str(tmp_path / "m")])
+        with pytest.raises(SystemExit) as done:
+            guarded(minatar.main)
+        assert done.value.code == 0 and seen[-1].model.shots == want
+
+
 def tiny_network(shots: int | None):
     c = tiny_circuit()
     fn = compile_circuit(c) if shots is None else shot_readouts(c, shots)

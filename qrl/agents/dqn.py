@@ -65,6 +65,16 @@ class AgentState:
     stats: LearnStats
 
 
+@struct.dataclass
+class Drawn:
+    """What one `learn` call samples, drawn ahead (`Agent.draw`): [most, ...] batches."""
+
+    batches: Transition
+    keys: jax.Array  # [most, 2]: the seed's key after each update
+    k_shots: jax.Array | None  # [most, 2]: each update's shot key (None: exact readouts)
+    due: jax.Array  # [most] bool: which updates run
+
+
 @dataclass(frozen=True, eq=False)
 class Agent:
     """Pure functions of one seed's agent (see the module doc)."""
@@ -78,6 +88,9 @@ class Agent:
     observe: Callable[[AgentState, Transition, jax.Array, jax.Array], AgentState]
     learn: Callable[[AgentState, jax.Array], AgentState]
     greedy: Callable[[Any, jax.Array, jax.Array], jax.Array]
+    draw: Callable[[AgentState, jax.Array], Drawn]
+    learn_drawn: Callable[[TrainState, jax.Array, LearnStats, Drawn],
+                          tuple[TrainState, jax.Array, LearnStats]]
 
     def epsilon(self, agent_step: jax.Array, episodes: jax.Array) -> jax.Array:
         """Training epsilon after `agent_step` actions and `episodes` finished episodes."""
@@ -137,10 +150,53 @@ def make_agent(config: DDQNConfig, net: QNetwork, obs_shape: tuple[int, ...],
             c = jax.lax.cond((i < n) & ready, one_update, lambda c: c, c)
         return state.replace(train=c[0], key=c[1], stats=c[2])
 
+    def draw(state: AgentState, step: jax.Array) -> Drawn:
+        """`learn`'s batches and keys, drawn ahead: `learn_drawn(..., draw(s, t))` is
+        `learn(s, t)`. For seeds run one by one (host loop, `unroll`/`map`): the batches
+        are drawn over all seeds at once from the whole buffer, so no seed's slice of a
+        multi-GB replay buffer is ever formed."""
+        n = updates_due(step, E, cfg.train_freq, cfg.learning_starts)
+        ready = buffer.can_sample(state.buffer)
+        key, batches, keys, k_shots = state.key, [], [], []
+        for _ in range(most):  # the splits of the updates that run, in learn's order
+            if shots:
+                key, k, ks = jax.random.split(key, 3)
+                k_shots.append(ks)
+            else:
+                key, k = jax.random.split(key)
+            batches.append(buffer.sample(state.buffer, k))
+            keys.append(key)
+        stack = lambda xs: jax.tree.map(lambda *x: jnp.stack(x), *xs)  # noqa: E731
+        return Drawn(stack(batches), jnp.stack(keys), jnp.stack(k_shots) if shots else None,
+                     (jnp.arange(most) < n) & ready)
+
+    def learn_drawn(train: TrainState, key: jax.Array, stats: LearnStats,
+                    drawn: Drawn) -> tuple[TrainState, jax.Array, LearnStats]:
+        """The updates of `drawn` (see `draw`): (train, key, stats) after them. Gated by a
+        select, not a `lax.cond`: inside an XLA conditional the CPU convolutions ran ~6x
+        slower (nature, one seed, batch 32: 1.0-1.3 s per update against 0.2 s); the host
+        loop calls this only when an update is due, so nothing is computed in vain."""
+
+        def one_update(c: tuple, i: int) -> tuple:
+            train, _, s = c
+            batch = jax.tree.map(lambda x: x[i], drawn.batches)
+            if shots:
+                train, m = update(train, batch, drawn.k_shots[i])
+            else:
+                train, m = update(train, batch)
+            return train, drawn.keys[i], LearnStats(s.loss + m["loss"], s.q_mean + m["q_mean"],
+                                                    s.lr + m["lr"], s.updates + 1)
+
+        c = (train, key, stats)
+        for i in range(most):
+            done = one_update(c, i)
+            c = jax.tree.map(lambda a, b, i=i: jnp.where(drawn.due[i], a, b), done, c)
+        return c
+
     def greedy(params: Any, key: jax.Array, obs: jax.Array) -> jax.Array:
         return act(params, key, obs, jnp.float32(cfg.eval_epsilon))
 
-    return Agent(cfg, net, buffer, E, init, act, observe, learn, greedy)
+    return Agent(cfg, net, buffer, E, init, act, observe, learn, greedy, draw, learn_drawn)
 
 
 def reset_stats(stats: LearnStats, where: jax.Array) -> LearnStats:

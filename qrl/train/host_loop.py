@@ -84,10 +84,17 @@ class HostStepper:
         def greedy(params, key, obs):
             return agent.greedy(params, key, obs)
 
+        axis = resolve_seed_axis(config.seed_axis, config.model.variant, config.model.qubits)
+
         def learn(state, step):
-            axis = resolve_seed_axis(config.seed_axis, config.model.variant,
-                                     config.model.qubits)
-            return over_seeds(lambda s: agent.learn(s, step), axis)(state)
+            if axis == "vmap":
+                return jax.vmap(lambda s: agent.learn(s, step))(state)
+            # seed by seed: only the updates go one by one; the batches are drawn over all
+            # seeds at once (a seed's slice of the buffer would be copied; see Agent.draw)
+            drawn = jax.vmap(lambda s: agent.draw(s, step))(state)
+            train, key, stats = over_seeds(agent.learn_drawn, axis)(
+                state.train, state.key, state.stats, drawn)
+            return state.replace(train=train, key=key, stats=stats)
 
         self._act = jax.jit(jax.vmap(act))
         self._greedy = jax.jit(jax.vmap(greedy))
