@@ -20,11 +20,12 @@ demo: $(STAMP)
 		--eval-every 5000 --out runs/demo
 	$(BIN)/python -m experiments.plot runs/demo
 
+# On every core (pytest-xdist): the tests are single-threaded compiles and small programs.
 test: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow"
+	$(BIN)/python -m pytest -m "not slow" -n auto
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -m slow
+	$(BIN)/python -m pytest -m slow -n auto
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest

@@ -61,6 +61,7 @@ def test_blocks_match_cirq_and_gradients(arch, n, k):
         np.testing.assert_allclose(grads[key][1], ref_w, atol=2e-4, err_msg=str(key))
 
 
+@pytest.mark.slow  # out of make test (CI time): ~80 s of compile
 def test_random_circuit_blocks_with_distant_pairs():
     circuit = random_circuit(5, n_gates=16, repeats=2, seed=11, n_readouts=2)
     plan = make_block_plan(circuit, block_qubits=3)

@@ -42,8 +42,7 @@ def test_qcnn_pairs_and_pool():
     assert [g.scale for g in pool.gates][-3:] == [-1.0, -1.0, -1.0]
 
 
-FAST_CASES = {("paper", 4, 4), ("paper", 5, 6), ("released", 5, 4), ("released", 6, 4),
-              ("paper", 10, 4), ("released", 10, 6)}
+FAST_CASES = {("paper", 4, 4), ("released", 5, 4)}  # the rest: make test-slow
 
 
 @pytest.mark.parametrize("arch,n,actions", [
@@ -63,6 +62,7 @@ def test_circuit_matches_cirq(arch, n, actions):
     np.testing.assert_allclose(readouts, ref_readouts, atol=5e-5)
 
 
+@pytest.mark.slow  # out of make test (CI time): ~40 s of compile
 def test_d_output_reads_every_qubit_without_pooling():
     circuit = build_circuit("paper", 6, 4, "D")
     assert circuit.readouts == tuple((q,) for q in range(6))
@@ -138,6 +138,7 @@ def test_wrong_input_shapes():
         compile_circuit(circuit, diff="finite")
 
 
+@pytest.mark.slow  # out of make test (CI time); test_gradients checks vmap over seeds
 def test_vmap_over_seeds_of_weights():
     circuit = build_circuit("paper", 4, 4)
     run = compile_circuit(circuit)

@@ -34,7 +34,7 @@ def qasm_readouts(text: str, n_qubits: int, readouts) -> np.ndarray:
 
 
 @pytest.mark.parametrize("variant,arch,actions", [
-    ("D5Q", "paper", 6), ("D10Q", "released", 4),
+    ("D5Q", "paper", 6), pytest.param("D10Q", "released", 4, marks=pytest.mark.slow),
     pytest.param("C5D", "paper", 6, marks=pytest.mark.slow),
     pytest.param("D5Q", "paper", 4, marks=pytest.mark.slow),
 ])

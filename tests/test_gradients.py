@@ -44,7 +44,7 @@ def assert_agree(grads, rtol):
 
 
 @pytest.mark.parametrize("arch,n,actions", [
-    ("paper", 5, 4), ("released", 5, 4),
+    ("paper", 5, 4), pytest.param("released", 5, 4, marks=pytest.mark.slow),
     pytest.param("paper", 5, 6, marks=pytest.mark.slow),
     pytest.param("paper", 6, 4, marks=pytest.mark.slow),
 ])
@@ -74,7 +74,7 @@ def test_random_circuit_complex128_and_finite_difference():
             assert np.isclose(float(grads["adjoint"][1][j]), fd, atol=1e-5)
 
 
-@settings(max_examples=4, deadline=None)
+@settings(max_examples=2, deadline=None)  # 2 + the example: ~25 s each (CI time)
 @given(n=st.integers(1, 4), n_gates=st.integers(1, 10), repeats=st.integers(1, 3),
        seed=st.integers(0, 10_000))
 @example(n=2, n_gates=1, repeats=1, seed=160)  # its input block has no parametric gate
@@ -146,7 +146,7 @@ def test_adjoint_memory_does_not_grow_with_depth():
     assert (backprop_deep - backprop_shallow) / 60 > state_bytes  # the reference stores states
 
 
-@pytest.mark.parametrize("method", ["pairs", "blocks"])
+@pytest.mark.parametrize("method", [pytest.param("pairs", marks=pytest.mark.slow), "blocks"])
 def test_mixed_constant_and_repeated_input_layers(method):
     """Layers reading inputs and weights together, constant-only layers, repeated input
     layers: the batched adjoint (shared weight layers) agrees with backprop."""

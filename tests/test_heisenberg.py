@@ -47,8 +47,8 @@ def test_readouts_match_cirq(arch, n, actions, output):
 
 
 @pytest.mark.parametrize("arch,n,actions,output", [
-    CASES[1], CASES[4],  # both architectures in make test; the D outputs (gradients also in
-    # the complex128 test) in make test-slow: each case compiles two engines' gradients
+    CASES[1], pytest.param(*CASES[4], marks=pytest.mark.slow),  # make test: one case (CI
+    # time); the D outputs (gradients also in the complex128 test) in make test-slow
     pytest.param(*CASES[3], marks=pytest.mark.slow),
     pytest.param(*CASES[5], marks=pytest.mark.slow)])
 def test_gradients_match_statevector_engine(arch, n, actions, output):
@@ -115,6 +115,7 @@ def test_auto_uses_it_and_the_three_methods_agree():
             np.testing.assert_allclose(g, r, atol=1e-4 * float(jnp.abs(r).max()), err_msg=d)
 
 
+@pytest.mark.slow  # out of make test (CI time): vmap is checked in test_gradients
 def test_under_vmap_over_seeds_and_tfq_sorted():
     circuit = build_circuit("released", 5, 4, "Q", symbol_order="tfq_sorted")
     inputs, _ = values(circuit, 2, seed=0)

@@ -51,8 +51,10 @@ def records(out, seed=0, kind="train"):
     return [r for r in map(json.loads, lines) if r["kind"] == kind]
 
 
-@pytest.mark.parametrize("backend,envs", [("jax", 1), ("jax", 3), ("jax", 6),
-                                          ("gymnasium", 1), ("gymnasium", 3)])
+@pytest.mark.parametrize("backend,envs", [  # make test: one case per backend (CI time)
+    pytest.param("jax", 1, marks=pytest.mark.slow), ("jax", 3),
+    pytest.param("jax", 6, marks=pytest.mark.slow),
+    pytest.param("gymnasium", 1, marks=pytest.mark.slow), ("gymnasium", 3)])
 def test_learning_start_updates_per_transition_and_target_period(backend, envs):
     cfg = config(backend, envs)
     s = stepper(cfg)
@@ -74,7 +76,7 @@ def test_learning_start_updates_per_transition_and_target_period(backend, envs):
         assert same == (w % 3 == 0), (w, same)
 
 
-@pytest.mark.parametrize("envs", [3, 6])
+@pytest.mark.parametrize("envs", [3, pytest.param(6, marks=pytest.mark.slow)])
 def test_replay_ratio_is_one_update_per_train_freq_transitions(envs):
     s = stepper(config("jax", envs, agent=dataclasses.replace(AGENT, learning_starts=0)))
     s.advance(0, 40)
@@ -84,7 +86,7 @@ def test_replay_ratio_is_one_update_per_train_freq_transitions(envs):
     assert (np.asarray(agent_state(s).train.step) == want).all()
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("backend", [pytest.param("jax", marks=pytest.mark.slow), "gymnasium"])
 def test_budget_is_exact(tmp_path, backend):
     envs = 4 if backend == "jax" else 1
     cfg = config(backend, envs, total_frames=600, chunk_steps=100)  # 150 or 600 steps
@@ -104,7 +106,7 @@ def test_budget_is_exact(tmp_path, backend):
         assert (np.asarray(s.state.agent.buffer.size) == 600).all()
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("backend", [pytest.param("jax", marks=pytest.mark.slow), "gymnasium"])
 def test_epsilon_decays_per_finished_episode(tmp_path, backend):
     agent = dataclasses.replace(AGENT, epsilon_schedule="multiplicative", epsilon_decay=0.8,
                                 epsilon_end=0.05)
@@ -116,7 +118,7 @@ def test_epsilon_decays_per_finished_episode(tmp_path, backend):
             assert r["epsilon"] == pytest.approx(max(0.8 ** (r["episode"] - 1), 0.05), rel=1e-5)
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("backend", ["jax", pytest.param("gymnasium", marks=pytest.mark.slow)])
 def test_stats_average_the_updates_since_the_previous_episode(tmp_path, backend):
     """td_loss / mean_q / lr of an episode average the `updates` done since the seed's
     previous episode ended: over a run they add up to all updates, none counted twice."""
@@ -132,7 +134,7 @@ def test_stats_average_the_updates_since_the_previous_episode(tmp_path, backend)
                    for ep in result.episodes)
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("backend", [pytest.param("jax", marks=pytest.mark.slow), "gymnasium"])
 def test_evaluation_acts_at_eval_epsilon_and_leaves_training_alone(backend):
     agent = dataclasses.replace(AGENT, epsilon_start=0.0, epsilon_end=0.0, eval_epsilon=1.0)
     s = stepper(config(backend, agent=agent))
@@ -147,7 +149,7 @@ def test_evaluation_acts_at_eval_epsilon_and_leaves_training_alone(backend):
     assert not np.array_equal(greedy.evaluate(123), before)
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("backend", ["jax", pytest.param("gymnasium", marks=pytest.mark.slow)])
 def test_evaluations_do_not_change_training(tmp_path, backend):
     run(config(backend, total_frames=300), tmp_path / "a")
     run(config(backend, total_frames=300, eval_every_frames=50), tmp_path / "b")
@@ -161,6 +163,7 @@ def test_host_evaluation_counts_unfinished_episodes():
     np.testing.assert_array_equal(s.evaluate(0), np.full((2, 2), 5.0))
 
 
+@pytest.mark.slow  # out of make test (CI time): a whole run in a subprocess
 def test_jax_path_never_imports_ale_py(tmp_path):
     code = ("import sys; sys.path.insert(0, 'tests'); import qrl.envs; "
             "from test_loops import config; from qrl.train.runner import run; "
@@ -189,18 +192,17 @@ def test_host_steps_never_copy_the_replay_buffer():
     assert _buffer_pointers(s) == before
 
 
-def test_host_seed_by_seed_updates_equal_the_batched_ones():
+@pytest.mark.parametrize("axis", ["unroll", pytest.param("map", marks=pytest.mark.slow)])
+def test_host_seed_by_seed_updates_equal_the_batched_ones(axis):
     """`--seed-axis unroll/map` (seeds one by one: batches drawn ahead over all seeds, updates
     gated by a select) train exactly as `vmap` (agent.learn: sample and update inside a
     cond), with 6 envs and train_freq 4 so that a call is due 1 or 2 updates of 2."""
     runs = {}
-    for axis in ("vmap", "unroll", "map"):
-        s = stepper(config("gymnasium", envs=6, seed_axis=axis))
+    for mode in ("vmap", axis):
+        s = stepper(config("gymnasium", envs=6, seed_axis=mode))
         s.advance(0, 12)
-        runs[axis] = s.state
+        runs[mode] = s.state
     assert int(runs["vmap"].stats.updates.sum()) > 0
-    for axis in ("unroll", "map"):
-        chex.assert_trees_all_close(runs[axis].train.params, runs["vmap"].train.params,
-                                    atol=1e-6)
-        np.testing.assert_array_equal(runs[axis].key, runs["vmap"].key)
-        np.testing.assert_array_equal(runs[axis].stats.updates, runs["vmap"].stats.updates)
+    chex.assert_trees_all_close(runs[axis].train.params, runs["vmap"].train.params, atol=1e-6)
+    np.testing.assert_array_equal(runs[axis].key, runs["vmap"].key)
+    np.testing.assert_array_equal(runs[axis].stats.updates, runs["vmap"].stats.updates)

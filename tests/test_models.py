@@ -479,6 +479,7 @@ def test_reupload_keeps_the_inputs_and_adds_gates():
     assert np.all(np.bincount(inputs, minlength=re.n_inputs) == 4)  # encoded, then 3 uploads
 
 
+@pytest.mark.slow  # out of make test (CI time): ~40 s of compile
 def test_reupload_gradients_agree_and_outputs_differ():
     obs = vectors(3)
     plain = net_for("D5D", "paper", 4, VECTOR)

@@ -119,6 +119,7 @@ def test_choices_are_written_once():
         DDQNConfig(loss="l1")
 
 
+@pytest.mark.slow  # out of make test (CI time): a legacy layout
 def test_a_host_run_checkpointed_before_issue_14_resumes(tmp_path):
     """Checkpoints of the old host-loop layout (train, buffer, key; pickled env states)
     still resume: the games restart and the run finishes."""

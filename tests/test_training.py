@@ -125,6 +125,7 @@ def test_atari_smoke_run(tmp_path):
     assert sum(r["kind"] == "eval" for _, r in rows) == 2
 
 
+@pytest.mark.slow  # out of make test (CI time); env round trip, CartPole resume stay
 def test_atari_python_env_resume_continues_the_games_exactly(tmp_path):
     """With --atari-env python the emulators are checkpointed: interrupted + resumed equals
     uninterrupted, episode by episode, evaluation included."""
@@ -147,6 +148,7 @@ def test_atari_python_env_resume_continues_the_games_exactly(tmp_path):
     assert full["mean_last100_return"] == part["mean_last100_return"]
 
 
+@pytest.mark.slow  # out of make test (CI time): the jax CartPole resume stays
 def test_gymnasium_cartpole_resume_continues_the_episodes_exactly(tmp_path):
     config = cartpole_config(env=EnvConfig("CartPole-v1", "gymnasium"), total_frames=500)
     full = run(config, tmp_path / "full")
@@ -266,8 +268,9 @@ def test_save_timer_is_due_after_its_minutes():
     assert not SaveTimer(0.0, clock=lambda: 1e9).due()
 
 
-@pytest.mark.parametrize("minutes,saved", [(0.0, [600]),
-                                           (1e-9, [100, 200, 300, 400, 500, 600])])
+@pytest.mark.parametrize("minutes,saved", [
+    pytest.param(0.0, [600], marks=pytest.mark.slow),
+    (1e-9, [100, 200, 300, 400, 500, 600])])
 def test_wall_time_checkpoints(tmp_path, monkeypatch, minutes, saved):
     """checkpoint_minutes saves between the step-count checkpoints (here: after every
     chunk), so a run killed without a signal loses at most that much wall time."""
