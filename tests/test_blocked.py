@@ -36,7 +36,7 @@ def test_grouping_keeps_windows_and_order():
 
 
 @pytest.mark.parametrize("arch,n,k", [
-    ("released", 5, 2),
+    pytest.param("released", 5, 2, marks=pytest.mark.slow),  # CI time: ~60 s of compile
     pytest.param("paper", 6, 3, marks=pytest.mark.slow),
     pytest.param("paper", 6, 4, marks=pytest.mark.slow),
     pytest.param("paper", 5, 5, marks=pytest.mark.slow),

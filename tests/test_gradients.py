@@ -44,7 +44,8 @@ def assert_agree(grads, rtol):
 
 
 @pytest.mark.parametrize("arch,n,actions", [
-    ("paper", 5, 4), pytest.param("released", 5, 4, marks=pytest.mark.slow),
+    pytest.param("paper", 5, 4, marks=pytest.mark.slow),  # CI time; test_heisenberg checks it
+    pytest.param("released", 5, 4, marks=pytest.mark.slow),
     pytest.param("paper", 5, 6, marks=pytest.mark.slow),
     pytest.param("paper", 6, 4, marks=pytest.mark.slow),
 ])
@@ -74,7 +75,8 @@ def test_random_circuit_complex128_and_finite_difference():
             assert np.isclose(float(grads["adjoint"][1][j]), fd, atol=1e-5)
 
 
-@settings(max_examples=2, deadline=None)  # 2 + the example: ~25 s each (CI time)
+@pytest.mark.slow  # out of make test (CI time): ~35 s; random circuits stay in the FD test
+@settings(max_examples=4, deadline=None)
 @given(n=st.integers(1, 4), n_gates=st.integers(1, 10), repeats=st.integers(1, 3),
        seed=st.integers(0, 10_000))
 @example(n=2, n_gates=1, repeats=1, seed=160)  # its input block has no parametric gate

@@ -149,7 +149,8 @@ def test_evaluation_acts_at_eval_epsilon_and_leaves_training_alone(backend):
     assert not np.array_equal(greedy.evaluate(123), before)
 
 
-@pytest.mark.parametrize("backend", ["jax", pytest.param("gymnasium", marks=pytest.mark.slow)])
+@pytest.mark.slow  # out of make test (CI time): ~30 s per backend
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_evaluations_do_not_change_training(tmp_path, backend):
     run(config(backend, total_frames=300), tmp_path / "a")
     run(config(backend, total_frames=300, eval_every_frames=50), tmp_path / "b")
