@@ -6,6 +6,12 @@ an `Agent` of pure functions that both training loops use:
     observe(state, batch, first, valid) -> state  store one vector step (`Buffer.add`)
     learn(state, step) -> state                   the updates due after vector step `step`
     greedy(params, key, obs[N, ...]) -> a[N]       evaluation actions (eval_epsilon)
+    draw(state, step) -> Drawn                    `learn`'s batches and keys, drawn ahead
+    learn_drawn(train, key, stats, drawn)         `learn`'s updates on them (a select, no cond)
+
+`draw` + `learn_drawn` are `learn` split in two for the host loop's seed-by-seed updates
+(`--seed-axis unroll/map`): there a `lax.cond` around the update ran XLA's CPU convolutions
+~6x slower, while a vmapped `learn`'s cond becomes a select anyway.
 
 `learn` is gated inside the jitted code: it runs `updates_due(step)` updates (one per
 `train_freq` transitions, none before `learning_starts`), each only if the buffer can
