@@ -89,8 +89,9 @@ class HostStepper:
         def learn(state, step):
             if axis == "vmap":
                 return jax.vmap(lambda s: agent.learn(s, step))(state)
-            # seed by seed: only the updates go one by one; the batches are drawn over all
-            # seeds at once (a seed's slice of the buffer would be copied; see Agent.draw)
+            # seed by seed: only the updates go one by one, gated by a select (inside a cond
+            # XLA's CPU convs ran ~6x slower); the batches are drawn over all seeds at once
+            # from the whole buffer (see Agent.draw)
             drawn = jax.vmap(lambda s: agent.draw(s, step))(state)
             train, key, stats = over_seeds(agent.learn_drawn, axis)(
                 state.train, state.key, state.stats, drawn)
