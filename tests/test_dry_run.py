@@ -29,7 +29,7 @@ def report(*argv: str) -> dict:
 
 def cli(*argv: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "experiments.atari", *argv], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=600)
 
 
 def doc_rows() -> dict[str, list[str]]:

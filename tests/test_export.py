@@ -18,7 +18,7 @@ from qrl.quantum.export import to_cirq
 
 def cli(*args):
     return subprocess.run([sys.executable, "-m", "qrl.export", *args], capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=600)
 
 
 def qasm_readouts(text: str, n_qubits: int, readouts) -> np.ndarray:

@@ -181,7 +181,7 @@ def test_small_study_random_circuit_slope_is_negative():
 
 def run_cli(*args):
     return subprocess.run([sys.executable, "-m", "experiments.gradient_variance", *args],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
 
 
 @pytest.mark.parametrize("args,needle", [

@@ -86,7 +86,7 @@ def test_resuming_a_planted_run_folder_runs_no_code(tmp_path):
 
 def cli(*args):
     return subprocess.run([sys.executable, "-c", *args], capture_output=True, text=True,
-                          timeout=120)
+                          timeout=600)
 
 
 def test_only_config_errors_become_one_line_and_exit_2():

@@ -162,8 +162,10 @@ def test_gymnasium_cartpole_resume_continues_the_episodes_exactly(tmp_path):
 
 
 def cli(*args):
+    # timeouts in these tests are hang guards, not speed checks: a loaded 2-core machine ran
+    # a 2,000-frame resume in over 120 s
     return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
-                          timeout=120)
+                          timeout=600)
 
 
 @pytest.mark.parametrize("args,needle", [
@@ -237,11 +239,11 @@ def test_sigint_checkpoints_and_resume_finishes(tmp_path):
            "--no-tensorboard"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     metrics = out / "metrics" / "seed0.jsonl"
-    deadline = time.time() + 120
+    deadline = time.time() + 600
     while time.time() < deadline and not (metrics.exists() and metrics.stat().st_size > 0):
         time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=600)
     assert proc.returncode == 130, err[-1000:]
     assert "--resume" in err
     assert Checkpoints(out / "checkpoints").latest() is not None

@@ -30,6 +30,9 @@ def compile_circuit(circuit: Circuit, diff: str = "adjoint", dtype=jnp.complex64
     """A pure function of (inputs[B, n_inputs], weights[n_weights]) -> readouts[B, n_readouts].
 
     `diff` picks the gradient: "adjoint" (default), "parameter_shift" or "backprop" (jax.grad).
+    The function comes jitted: called eagerly (a notebook, a check against Cirq) it runs as
+    one compiled program, not op by op (a 4-qubit paper circuit: ~60 s eagerly against ~10 s
+    of compile); inside a jitted program it is inlined.
     """
     if diff not in DIFF_METHODS:
         raise ValueError(f"unknown diff {diff!r}; valid: {', '.join(DIFF_METHODS)}")
@@ -46,14 +49,20 @@ def compile_circuit(circuit: Circuit, diff: str = "adjoint", dtype=jnp.complex64
                              f"got {tuple(weights.shape)}")
         return batched(inputs.astype(real), weights.astype(real))
 
-    return run
+    return jax.jit(run)
 
 
 def final_state(circuit: Circuit, inputs, weights, dtype=jnp.complex64,
                 fuse: bool = True) -> jnp.ndarray:
-    """The flat statevector [2**n] for one sample (for checks against other simulators)."""
+    """The flat statevector [2**n] for one sample (for checks against other simulators); one
+    jitted program (op by op it took several times longer)."""
     dtype = check_dtype(dtype)
     real = jnp.zeros((), dtype).real.dtype
     plan = make_plan(circuit, fuse)
-    params = jnp.concatenate([jnp.asarray(inputs, real), jnp.asarray(weights, real)])
-    return run_layers(plan, layer_angles(plan, params), dtype).reshape(-1)
+
+    @jax.jit
+    def state(inputs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:
+        params = jnp.concatenate([inputs, weights])
+        return run_layers(plan, layer_angles(plan, params), dtype).reshape(-1)
+
+    return state(jnp.asarray(inputs, real), jnp.asarray(weights, real))
