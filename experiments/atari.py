@@ -47,6 +47,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=positive, default=10_000_000, help="emulator frames/seed")
     p.add_argument("--envs", type=positive, default=1, help="parallel games per seed")
     p.add_argument("--sticky", type=float, default=0.0, help="repeat-action probability")
+    p.add_argument("--episodic-life", action="store_true",
+                   help="a lost life ends the TD target's bootstrap (Nature DQN); returns and "
+                        "episodes still count whole games")
     p.add_argument("--atari-env", default="vector", choices=ATARI_ENVS,
                    help="vector: ale-py's C++ env (fastest); python: one emulator per game, "
                         "checkpointed, so --resume continues the games exactly")
@@ -115,7 +118,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     chunk = 1_000
     config = RunConfig(
         env=EnvConfig(name=args.game, backend="atari", num_envs=args.envs, sticky=args.sticky,
-                      atari_env=args.atari_env),
+                      atari_env=args.atari_env, episodic_life=args.episodic_life),
         model=model_config(args), agent=agent, seeds=args.seeds, seed=args.seed,
         total_frames=args.frames, chunk_steps=chunk,
         checkpoint_every_chunks=max(1, args.checkpoint_every // chunk),

@@ -125,6 +125,31 @@ def test_atari_smoke_run(tmp_path):
     assert sum(r["kind"] == "eval" for _, r in rows) == 2
 
 
+@pytest.mark.parametrize("flag", [False, True])
+def test_episodic_life_flag_reaches_the_training_env(flag):
+    """--episodic-life makes the env the loop trains on report a lost life as terminated
+    (the TD target stops there) while the game, its return and episode_done go on."""
+    from experiments.atari import config_from_args, parser
+    from qrl.train.host_loop import make_env
+
+    argv = ["--variant", "classical-small", "--frames", "4000"] + ["--episodic-life"] * flag
+    config = config_from_args(parser().parse_args(argv))
+    assert config.env.episodic_life is flag
+    assert RunConfig.from_dict(json.loads(json.dumps(config.to_dict()))).env.episodic_life is flag
+    env = make_env(config, 1, seed=5)
+    try:
+        env.reset()
+        rng = np.random.default_rng(2)
+        for _ in range(2_000):
+            ts = env.step(rng.integers(0, env.n_actions, 1))
+            if ts.terminated[0] or ts.info["episode_done"][0]:
+                break
+        assert ts.terminated[0]
+        assert bool(ts.info["episode_done"][0]) is not flag  # the first life lost, not the game
+    finally:
+        env.close()
+
+
 @pytest.mark.slow  # out of make test (CI time); env round trip, CartPole resume stay
 def test_atari_python_env_resume_continues_the_games_exactly(tmp_path):
     """With --atari-env python the emulators are checkpointed: interrupted + resumed equals

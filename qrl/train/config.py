@@ -28,6 +28,7 @@ class EnvConfig:
     clip_reward: bool = True      # Atari reward clipping to [-1, 1]
     max_episode_steps: int | None = None  # override the env's time limit
     atari_env: str = "vector"     # "vector" (ale-py's C++ env) | "python" (resumes games exactly)
+    episodic_life: bool = False   # Atari: a lost life is terminal for the TD target (Nature DQN)
 
 
 @dataclass(frozen=True)

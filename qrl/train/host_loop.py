@@ -49,7 +49,7 @@ def make_env(config: RunConfig, copies: int, seed: int) -> HostEnv:
         build = AtariPyEnv if config.env.atari_env == "python" else make_atari
         return build(config.env.name, copies, seed=seed, sticky=config.env.sticky,
                      clip_reward=config.env.clip_reward, frame_skip=config.agent.frame_skip,
-                     **kwargs)
+                     episodic_life=config.env.episodic_life, **kwargs)
     from qrl.envs.gymnasium_cartpole import make_cartpole
 
     return make_cartpole(copies, seed=seed, max_episode_steps=config.env.max_episode_steps or 500)
