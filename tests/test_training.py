@@ -125,7 +125,7 @@ def test_atari_smoke_run(tmp_path):
     assert sum(r["kind"] == "eval" for _, r in rows) == 2
 
 
-@pytest.mark.parametrize("flag", [False, True])
+@pytest.mark.parametrize("flag", [pytest.param(False, marks=pytest.mark.slow), True])
 def test_episodic_life_flag_reaches_the_training_env(flag):
     """--episodic-life makes the env the loop trains on report a lost life as terminated
     (the TD target stops there) while the game, its return and episode_done go on."""
