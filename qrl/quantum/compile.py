@@ -31,8 +31,8 @@ def compile_circuit(circuit: Circuit, diff: str = "adjoint", dtype=jnp.complex64
 
     `diff` picks the gradient: "adjoint" (default), "parameter_shift" or "backprop" (jax.grad).
     The function comes jitted: called eagerly (a notebook, a check against Cirq) it runs as
-    one compiled program, not op by op (a 4-qubit paper circuit: ~60 s eagerly against ~10 s
-    of compile); inside a jitted program it is inlined.
+    one compiled program, not op by op (a 4-qubit paper circuit on the loaded 2-core CPU:
+    63 s op by op, 8 s jitted, compile included); inside a jitted program it is inlined.
     """
     if diff not in DIFF_METHODS:
         raise ValueError(f"unknown diff {diff!r}; valid: {', '.join(DIFF_METHODS)}")
