@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import lru_cache
 
 import jax
 import jax.numpy as jnp
@@ -55,9 +56,17 @@ def compile_circuit(circuit: Circuit, diff: str = "adjoint", dtype=jnp.complex64
 def final_state(circuit: Circuit, inputs, weights, dtype=jnp.complex64,
                 fuse: bool = True) -> jnp.ndarray:
     """The flat statevector [2**n] for one sample (for checks against other simulators); one
-    jitted program (op by op it took several times longer)."""
+    jitted program per (circuit, dtype, fuse), kept for later calls (op by op it took several
+    times longer)."""
     dtype = check_dtype(dtype)
     real = jnp.zeros((), dtype).real.dtype
+    state = _state_program(circuit, dtype, fuse)
+    return state(jnp.asarray(inputs, real), jnp.asarray(weights, real))
+
+
+@lru_cache(maxsize=64)
+def _state_program(circuit: Circuit, dtype: jnp.dtype, fuse: bool) -> Callable:
+    """final_state's jitted (inputs[n_in], weights[n_w]) -> state[2**n] for one circuit."""
     plan = make_plan(circuit, fuse)
 
     @jax.jit
@@ -65,4 +74,4 @@ def final_state(circuit: Circuit, inputs, weights, dtype=jnp.complex64,
         params = jnp.concatenate([inputs, weights])
         return run_layers(plan, layer_angles(plan, params), dtype).reshape(-1)
 
-    return state(jnp.asarray(inputs, real), jnp.asarray(weights, real))
+    return state
