@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import shlex
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -233,15 +235,30 @@ def test_ray_missing_is_one_clear_error(tmp_path, monkeypatch, capsys):
     assert len(err) == 1 and "qrl[cluster]" in err[0]
 
 
-def test_job_env_splits_the_cpu_between_parallel_jobs(monkeypatch):
+def test_job_env_shares_the_machine_between_parallel_jobs(monkeypatch):
     monkeypatch.delenv("XLA_FLAGS", raising=False)
-    assert local.job_env(1, None, cores=2) is None
-    two = local.job_env(2, None, cores=2)
-    assert local.ONE_THREAD_XLA_FLAGS in two["XLA_FLAGS"]
-    assert "XLA_FLAGS" not in local.job_env(2, None, cores=8)  # enough cores to share
-    assert "XLA_FLAGS" not in local.job_env(2, "0", cores=2)   # GPU jobs keep their threads
-    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")
-    assert local.job_env(2, None, cores=2)["XLA_FLAGS"] == "--xla_cpu_multi_thread_eigen=true"
+    assert local.job_env(1, None) is None
+    two = local.job_env(2, None)
+    assert two["XLA_PYTHON_CLIENT_PREALLOCATE"] == "false" and "XLA_FLAGS" not in two
+    assert local.job_env(1, "0")["CUDA_VISIBLE_DEVICES"] == "0"
+
+
+def test_parallel_cpu_jobs_get_one_core_each():
+    assert [local.job_cpus(k, 2, None, [0, 1]) for k in range(3)] == [[0], [1], [0]]
+    assert local.job_cpus(1, 3, None, [4, 6]) == [6]
+    assert local.job_cpus(0, 2, None, range(8)) is None  # enough cores for both
+    assert local.job_cpus(0, 1, None, [0, 1]) is None    # alone: every core
+    assert local.job_cpus(0, 2, "0", [0, 1]) is None     # GPU jobs keep their threads
+
+
+@pytest.mark.skipif(shutil.which("taskset") is None, reason="needs taskset (util-linux)")
+def test_a_pinned_job_runs_on_its_core_only():
+    core = local.usable_cores()[-1]
+    argv = local.pinned([sys.executable, "-c", "import os; print(sorted(os.sched_getaffinity(0)))"],
+                        [core])
+    assert subprocess.run(argv, capture_output=True, text=True, check=True).stdout.strip() \
+        == f"[{core}]"
+    assert local.pinned(["x"], None) == ["x"]
 
 
 def test_finished_jobs_count_before_the_running_ones(tmp_path, fake_template, monkeypatch):
@@ -259,15 +276,14 @@ def test_finished_jobs_count_before_the_running_ones(tmp_path, fake_template, mo
 
 
 def test_a_sweeps_last_job_gets_the_whole_cpu(tmp_path, monkeypatch):
-    """Jobs that share the CPU run single-threaded; one left alone keeps every thread."""
+    """Jobs that share the CPU run on one core each; one left alone keeps every core."""
     import threading
 
-    monkeypatch.delenv("XLA_FLAGS", raising=False)
-    monkeypatch.setattr(local.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(local, "usable_cores", lambda: [0, 1])
     envs, both_running = {}, threading.Barrier(2, timeout=30)
 
-    def fake_execute(job, out, command, env, stopper=None):
-        envs[job.name] = (env or {}).get("XLA_FLAGS", "")
+    def fake_execute(job, out, command, env, stopper=None, cpus=None):
+        envs[job.name] = cpus
         if len(jobs) == 2:
             both_running.wait()
         return local.JobResult(job, out, "start", "finished", 0)
@@ -278,8 +294,10 @@ def test_a_sweeps_last_job_gets_the_whole_cpu(tmp_path, monkeypatch):
         envs.clear()
         local.run_local(jobs, tmp_path, parallel=2, progress=False)
         assert set(envs) == {j.name for j in jobs}
-        alone = len(jobs) == 1
-        assert all((local.ONE_THREAD_XLA_FLAGS in f) != alone for f in envs.values())
+        if len(jobs) == 1:
+            assert list(envs.values()) == [None]
+        else:
+            assert sorted(envs.values()) == [[0], [1]]
 
 
 SLOW_JOB = """

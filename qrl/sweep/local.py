@@ -10,6 +10,7 @@ import json
 import os
 import queue
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -28,7 +29,6 @@ CommandFn = Callable[[Job, Path, bool], list[str]]
 LOG_NAME = "job.log"
 STALE_NAMES = ("config.json", "results.json", "metrics", "checkpoints", "tb")
 POLL_S = 15.0
-ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 BAR_FORMAT = "{l_bar}{bar}| {n:.2f}/{total} jobs [{elapsed}<{remaining}{postfix}]"
 TEMPLATE_FIELDS = ("python", "module", "variant", "game", "seeds", "frames", "out", "mode", "args")
 
@@ -141,11 +141,13 @@ def skipped(job: Job, out: Path) -> JobResult:
 
 def execute_job(job: Job, out: Path, command: CommandFn | None = None,
                 env: Mapping[str, str] | None = None,
-                stopper: Stopper | None = None) -> JobResult:
+                stopper: Stopper | None = None,
+                cpus: Sequence[int] | None = None) -> JobResult:
     """Run one job to completion (or skip it), its output appended to `out/job.log`.
 
     With a `stopper`, the job runs in its own session (a terminal's Ctrl-C reaches only the
-    sweep, which passes it on once) and is not started once a stop was requested.
+    sweep, which passes it on once) and is not started once a stop was requested. With
+    `cpus`, the job runs on those cores only (`taskset`, where the machine has it).
     """
     out = Path(out)
     action = job_action(job, out)
@@ -153,7 +155,7 @@ def execute_job(job: Job, out: Path, command: CommandFn | None = None,
         return skipped(job, out)
     if stopper:
         return JobResult(job, out, action, "not started", message="the sweep was stopped")
-    argv = (command or default_command)(job, out, action == "resume")
+    argv = pinned((command or default_command)(job, out, action == "resume"), cpus)
     out.mkdir(parents=True, exist_ok=True)
     log = out / LOG_NAME
     moved = set_aside(out) if action != "resume" else []
@@ -196,23 +198,44 @@ def execute_job(job: Job, out: Path, command: CommandFn | None = None,
                      f"exit {rc}; see {log}" + (f": {tail}" if tail else ""))
 
 
-def job_env(parallel: int, device: str | None,
-            cores: int | None = None) -> dict[str, str] | None:
-    """The job's environment: one GPU per job if given, no JAX preallocation when sharing,
-    and single-threaded XLA when CPU-only jobs are at least as many as the cores (two
-    one-thread 15-qubit jobs on 2 cores did 1.18x the frames of one two-thread job)."""
+def job_env(parallel: int, device: str | None) -> dict[str, str] | None:
+    """The job's environment: one GPU per job if given, no JAX preallocation when sharing."""
     if parallel <= 1 and device is None:
         return None
     env = dict(os.environ)
     if parallel > 1:
         env.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
-        flags = env.get("XLA_FLAGS", "")
-        if (device is None and parallel >= (cores or os.cpu_count() or 1)
-                and "multi_thread_eigen" not in flags and "intra_op" not in flags):
-            env["XLA_FLAGS"] = f"{flags} {ONE_THREAD_XLA_FLAGS}".strip()
     if device is not None:
         env["CUDA_VISIBLE_DEVICES"] = device
     return env
+
+
+def usable_cores() -> list[int]:
+    """The cores this process may run on."""
+    try:
+        return sorted(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return list(range(os.cpu_count() or 1))
+
+
+def job_cpus(slot: int, parallel: int, device: str | None,
+             cores: Sequence[int] | None = None) -> list[int] | None:
+    """The one core CPU-only job `slot` runs on when the running jobs are at least as many
+    as the cores, else None (all cores). XLA's CPU client takes every core it may run on
+    (in jax 0.10.2 `--xla_cpu_multi_thread_eigen=false` does not stop it: a conv used 1.6
+    of 2 cores with it, 1.0 pinned), so jobs sharing the cores without pinning oversubscribe
+    them."""
+    cores = list(cores if cores is not None else usable_cores())
+    if device is not None or parallel < 2 or parallel < len(cores):
+        return None
+    return [cores[slot % len(cores)]]
+
+
+def pinned(argv: list[str], cpus: Sequence[int] | None) -> list[str]:
+    """`argv` run on `cpus` only (via taskset; unchanged without cpus or taskset)."""
+    if not cpus or shutil.which("taskset") is None:
+        return argv
+    return ["taskset", "-c", ",".join(str(c) for c in cpus), *argv]
 
 
 def run_local(jobs: Sequence[Job], out_root: str | Path, command: CommandFn | None = None,
@@ -231,7 +254,7 @@ def run_local(jobs: Sequence[Job], out_root: str | Path, command: CommandFn | No
     out_root = Path(out_root)
     slots: queue.Queue = queue.Queue()
     for k in range(parallel):
-        slots.put(devices[k % len(devices)] if devices else None)
+        slots.put((k, devices[k % len(devices)] if devices else None))
 
     results = {job.name: skipped(job, out_root / job.name) for job in jobs
                if job_action(job, out_root / job.name) == "skip"}
@@ -240,15 +263,16 @@ def run_local(jobs: Sequence[Job], out_root: str | Path, command: CommandFn | No
     stopper = Stopper()
 
     def one(job: Job) -> JobResult:
-        device = slots.get()
+        slot, device = slots.get()
         nonlocal unfinished
         try:  # the last jobs of a sweep share the machine with fewer others
-            env = job_env(min(parallel, unfinished), device)
-            return execute_job(job, out_root / job.name, command, env, stopper)
+            sharing = min(parallel, unfinished)
+            return execute_job(job, out_root / job.name, command, job_env(sharing, device),
+                               stopper, job_cpus(slot, sharing, device))
         finally:
             with counting:
                 unfinished -= 1
-            slots.put(device)
+            slots.put((slot, device))
 
     with tqdm(total=len(jobs), desc="sweep", unit="job", disable=not progress, file=sys.stderr,
               bar_format=BAR_FORMAT) as bar, ThreadPoolExecutor(parallel) as pool, \
