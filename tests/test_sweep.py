@@ -245,7 +245,8 @@ def test_job_env_shares_the_machine_between_parallel_jobs(monkeypatch):
 
 def test_parallel_cpu_jobs_get_one_core_each():
     assert [local.job_cpus(k, 2, None, [0, 1]) for k in range(3)] == [[0], [1], [0]]
-    assert local.job_cpus(1, 3, None, [4, 6]) == [6]
+    assert [local.job_cpus(k, 4, None, [4, 6]) for k in range(4)] == [[4], [6], [4], [6]]
+    assert local.job_cpus(0, 3, None, [0, 1]) is None    # uneven: the OS balances
     assert local.job_cpus(0, 2, None, range(8)) is None  # enough cores for both
     assert local.job_cpus(0, 1, None, [0, 1]) is None    # alone: every core
     assert local.job_cpus(0, 2, "0", [0, 1]) is None     # GPU jobs keep their threads

@@ -220,13 +220,13 @@ def usable_cores() -> list[int]:
 
 def job_cpus(slot: int, parallel: int, device: str | None,
              cores: Sequence[int] | None = None) -> list[int] | None:
-    """The one core CPU-only job `slot` runs on when the running jobs are at least as many
-    as the cores, else None (all cores). XLA's CPU client takes every core it may run on
-    (in jax 0.10.2 `--xla_cpu_multi_thread_eigen=false` does not stop it: a conv used 1.6
-    of 2 cores with it, 1.0 pinned), so jobs sharing the cores without pinning oversubscribe
-    them."""
+    """The one core CPU-only job `slot` runs on when the running jobs fill the cores evenly
+    (a multiple of their count), else None (all cores, the OS balances). XLA's CPU client
+    takes every core it may run on (in jax 0.10.2 `--xla_cpu_multi_thread_eigen=false` does
+    not stop it: a conv used 1.6 of 2 cores with it, 1.0 pinned), so jobs sharing the cores
+    without pinning oversubscribe them."""
     cores = list(cores if cores is not None else usable_cores())
-    if device is not None or parallel < 2 or parallel < len(cores):
+    if device is not None or parallel < 2 or parallel < len(cores) or parallel % len(cores):
         return None
     return [cores[slot % len(cores)]]
 
