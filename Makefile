@@ -31,7 +31,7 @@ test-all: $(STAMP)
 	$(BIN)/python -m pytest
 
 lint: $(STAMP)
-	$(BIN)/ruff check qrl experiments benchmarks tests
+	$(BIN)/ruff check qrl experiments benchmarks tests notebooks
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run_all --qubits 5 10 15 --batch 32

@@ -9,7 +9,6 @@ from pathlib import Path
 from experiments._cli import Parser, guarded, positive
 from qrl.analysis.random_play import random_play
 from qrl.envs.atari import check_game
-from qrl.errors import ConfigError
 
 
 def main() -> int:
@@ -22,13 +21,12 @@ def main() -> int:
                    help="repeat_action_probability (Machado et al. 2018: 0.25)")
     p.add_argument("--out", type=Path, help="also write every game's return to this JSON file")
     args = p.parse_args()
-    check_game(args.game)  # one ConfigError line for an unknown game or a missing ROM
-    if not 0.0 <= args.sticky < 1.0:
-        raise ConfigError(f"--sticky must be in [0, 1), got {args.sticky}")
+    check_game(args.game)  # one ConfigError line for an unknown game or a missing ROM;
+    # a bad --sticky gets its one line from make_atari's check_game_options
     result = random_play(args.game, args.games, args.envs, args.seed, args.sticky)
     print(f"{args.game} random play, {args.games} games (seed {args.seed}, sticky "
           f"{args.sticky}): mean return {result.mean:.3f} +- {result.stderr:.3f} (s.e.), "
-          f"median length {result.to_dict()['median_length']:.0f} agent steps")
+          f"median length {result.median_length:.0f} agent steps")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result.to_dict(), indent=1))

@@ -14,7 +14,6 @@ HERE = Path(__file__).resolve().parent
 
 ROOT_CELL = '''\
 import os
-import sys
 from pathlib import Path
 
 # the repository root, whether the kernel started in notebooks/ or at the root
@@ -105,7 +104,8 @@ cotangent = jnp.asarray(rng.normal(size=(2, circuit.n_readouts)), jnp.float32)
 grads = {}
 for method in DIFF_METHODS:
     f = compile_circuit(circuit, diff=method)
-    loss = lambda x, w, f=f: jnp.sum(f(x, w) * cotangent)
+    def loss(x, w, f=f):
+        return jnp.sum(f(x, w) * cotangent)
     grads[method] = jax.jit(jax.grad(loss, argnums=(0, 1)))(batch, w)
 for method in DIFF_METHODS:
     dx, dw = grads[method]
@@ -131,6 +131,7 @@ OUT = Path(os.environ.get("QRL_NB_OUT", str(ROOT / "runs" / "notebook-cartpole")
     new_code_cell('''\
 import json
 import subprocess
+import sys
 
 from IPython.display import Image, display
 

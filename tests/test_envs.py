@@ -8,6 +8,7 @@ import pytest
 
 from qrl.envs import atari, gymnasium_cartpole, jax_envs
 from qrl.envs.atari import RomNotInstalledError, check_game, make_atari
+from qrl.errors import ConfigError
 
 # ----------------------------------------------------------------------------- Atari
 
@@ -99,7 +100,7 @@ def test_atari_errors(monkeypatch, tmp_path):
 
 
 def test_atari_rejects_bad_actions():
-    with pytest.raises(ValueError, match="sticky"):
+    with pytest.raises(ConfigError, match="sticky"):  # a user's flag: one line, exit 2
         make_atari("pong", 1, sticky=1.5)
     with make_atari("pong", 2, num_threads=1) as env:
         with pytest.raises(ValueError, match="reset"):

@@ -46,3 +46,11 @@ def test_random_play_cli_bad_game_is_one_line_and_exit_2():
     assert out.returncode == 2
     assert out.stderr.strip().startswith("error: unknown Atari game 'nosuch'")
     assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_random_play_cli_bad_sticky_is_one_line_and_exit_2():
+    out = subprocess.run([sys.executable, "-m", "experiments.random_play", "--sticky", "1.5",
+                          "--games", "1"], capture_output=True, text=True)
+    assert out.returncode == 2, out.stderr
+    assert "sticky" in out.stderr and "[0, 1]" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1

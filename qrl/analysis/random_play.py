@@ -28,10 +28,14 @@ class RandomPlay:
         n = len(self.returns)
         return float(self.returns.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
 
+    @property
+    def median_length(self) -> float:
+        return float(np.median(self.lengths))
+
     def to_dict(self) -> dict:
         return {"game": self.game, "sticky": self.sticky, "games": int(len(self.returns)),
                 "mean_return": self.mean, "stderr": self.stderr,
-                "median_length": float(np.median(self.lengths)),
+                "median_length": self.median_length,
                 "returns": self.returns.tolist()}
 
 

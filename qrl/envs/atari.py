@@ -162,13 +162,14 @@ def n_actions(game: str, full_action_space: bool = False) -> int:
 
 def check_game_options(num_envs: Any, sticky: float, frame_skip: int, noop_max: int,
                        max_episode_frames: int) -> None:
-    """One-line errors for impossible Atari env options (shared by both env kinds)."""
+    """One-line ConfigErrors for impossible Atari env options (shared by both env kinds and
+    the CLIs that build them)."""
     if not isinstance(num_envs, int | np.integer) or num_envs < 1:
-        raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        raise ConfigError(f"num_envs must be a positive integer, got {num_envs!r}")
     if not 0.0 <= float(sticky) <= 1.0:
-        raise ValueError(f"sticky (repeat-action probability) must be in [0, 1], got {sticky}")
+        raise ConfigError(f"sticky (repeat-action probability) must be in [0, 1], got {sticky}")
     if frame_skip < 1 or noop_max < 0 or max_episode_frames < 1:
-        raise ValueError("frame_skip and max_episode_frames must be >= 1, noop_max >= 0")
+        raise ConfigError("frame_skip and max_episode_frames must be >= 1, noop_max >= 0")
 
 
 def step_info(tracker: EpisodeTracker, raw: np.ndarray, game_over: np.ndarray,
