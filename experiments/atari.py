@@ -50,6 +50,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--episodic-life", action="store_true",
                    help="a lost life ends the TD target's bootstrap (Nature DQN); returns and "
                         "episodes still count whole games")
+    p.add_argument("--serve", action="store_true",
+                   help="press FIRE right after a lost life (Breakout's serve; OpenAI "
+                        "baselines' FireResetEnv); the replay stores the executed action")
     p.add_argument("--atari-env", default="vector", choices=ATARI_ENVS,
                    help="vector: ale-py's C++ env (fastest); python: one emulator per game, "
                         "checkpointed, so --resume continues the games exactly")
@@ -118,7 +121,8 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     chunk = 1_000
     config = RunConfig(
         env=EnvConfig(name=args.game, backend="atari", num_envs=args.envs, sticky=args.sticky,
-                      atari_env=args.atari_env, episodic_life=args.episodic_life),
+                      atari_env=args.atari_env, episodic_life=args.episodic_life,
+                      serve=args.serve),
         model=model_config(args), agent=agent, seeds=args.seeds, seed=args.seed,
         total_frames=args.frames, chunk_steps=chunk,
         checkpoint_every_chunks=max(1, args.checkpoint_every // chunk),

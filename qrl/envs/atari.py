@@ -25,6 +25,14 @@ reset; ale-py's own `episodic_life` flag would restart the whole game on each lo
 so this wrapper uses its `life_loss_info` signal instead. `info["episode_done"]` and the
 returns always refer to whole games.
 
+Serve after a lost life (`serve=True`): the env presses FIRE on reset only, so in Breakout the
+ball stays off after a lost life until the agent presses FIRE; a greedy policy that never
+does waits for epsilon to serve (~400 agent steps per life at epsilon 0.01, measured by
+`experiments.atari_probe`). With `serve=True` the step right after a lost life (the game
+going on) executes FIRE in place of the agent's action, as OpenAI baselines'
+`FireResetEnv` under `EpisodicLifeEnv` serves every life; `info["action"]` always holds the
+executed actions, so a replay buffer stores what was done. Games without FIRE ignore it.
+
 Emulator state save/restore: ale-py 0.12's vector interface exposes no cloneState /
 restoreState (only reset/send/recv), so these envs cannot be checkpointed; a resumed run
 must re-seed them and start new games. `qrl.envs.atari_python.AtariPyEnv` (same interface,
@@ -160,6 +168,17 @@ def n_actions(game: str, full_action_space: bool = False) -> int:
     return _n_actions_rom(check_game(game), bool(full_action_space))
 
 
+def fire_action(game: str) -> int | None:
+    """FIRE's index in the game's minimal action set (the runs' action space), or None."""
+    from ale_py import Action, ALEInterface, LoggerMode
+
+    ALEInterface.setLoggerMode(LoggerMode.Error)
+    ale = ALEInterface()
+    ale.loadROM(str(_rom_path(check_game(game))))
+    actions = list(ale.getMinimalActionSet())
+    return actions.index(Action.FIRE) if Action.FIRE in actions else None
+
+
 def check_game_options(num_envs: Any, sticky: float, frame_skip: int, noop_max: int,
                        max_episode_frames: int) -> None:
     """One-line ConfigErrors for impossible Atari env options (shared by both env kinds and
@@ -194,6 +213,7 @@ class AtariVecEnv(ClosingEnv):
         sticky: float = 0.0,
         clip_reward: bool = True,
         episodic_life: bool = False,
+        serve: bool = False,
         noop_max: int = 30,
         frame_skip: int = 4,
         max_episode_frames: int = 108_000,
@@ -235,6 +255,8 @@ class AtariVecEnv(ClosingEnv):
             use_fire_reset=bool(use_fire_reset),
         )
         self.n_actions = int(self._env.single_action_space.n)
+        self._fire = fire_action(game) if serve else None
+        self._serve = np.zeros(self.num_envs, bool)  # a life was lost last step
         self._tracker = EpisodeTracker(self.num_envs)
         self._lives = np.zeros(self.num_envs, np.int64)
         self._frames = np.zeros(self.num_envs, np.int64)
@@ -247,6 +269,7 @@ class AtariVecEnv(ClosingEnv):
             seeds = np.full(self.num_envs, -1, np.int64)  # continue the emulators' RNG
         obs, info = self._env.reset(seed=seeds)
         self._tracker.reset()
+        self._serve[:] = False
         self._lives = np.asarray(info["lives"], np.int64)
         self._frames = np.asarray(info["episode_frame_number"], np.int64)
         self._was_reset = True
@@ -257,6 +280,8 @@ class AtariVecEnv(ClosingEnv):
         if not self._was_reset:
             raise ValueError("call reset() before step()")
         a = check_actions(actions, self.num_envs, self.n_actions)
+        if self._fire is not None:
+            a = np.where(self._serve, self._fire, a).astype(a.dtype)
         obs, raw, terminated, truncated, ale_info = self._env.step(a)
         raw = np.asarray(raw, np.float32)
         terminated = np.asarray(terminated, bool)
@@ -270,6 +295,9 @@ class AtariVecEnv(ClosingEnv):
             game_over = terminated | truncated
         reward, info = step_info(self._tracker, raw, game_over, first, lives, frames,
                                  self.clip_reward)
+        info["action"] = a
+        if self._fire is not None:
+            self._serve = ~first & ~game_over & (lives < self._lives)
         self._lives, self._frames = lives, frames
         return HostStep(_channels_last(obs), reward, terminated, truncated, info)
 
@@ -290,6 +318,7 @@ def make_atari(
     sticky: float = 0.0,
     clip_reward: bool = True,
     episodic_life: bool = False,
+    serve: bool = False,
     **kwargs: Any,
 ) -> AtariVecEnv:
     """E preprocessed Atari games; kwargs: noop_max, frame_skip, max_episode_frames, ..."""
@@ -300,5 +329,6 @@ def make_atari(
         sticky=sticky,
         clip_reward=clip_reward,
         episodic_life=episodic_life,
+        serve=serve,
         **kwargs,
     )

@@ -65,7 +65,8 @@ class AtariPyEnv(ClosingEnv):
     """E Atari games, one `ale_py.ALEInterface` each; numpy in, numpy out (module doc)."""
 
     def __init__(self, game: str, num_envs: int, seed: int = 0, sticky: float = 0.0,
-                 clip_reward: bool = True, episodic_life: bool = False, noop_max: int = 30,
+                 clip_reward: bool = True, episodic_life: bool = False, serve: bool = False,
+                 noop_max: int = 30,
                  frame_skip: int = 4, max_episode_frames: int = 108_000,
                  use_fire_reset: bool = True) -> None:
         check_game_options(num_envs, sticky, frame_skip, noop_max, max_episode_frames)
@@ -89,6 +90,10 @@ class AtariPyEnv(ClosingEnv):
         self._actions = list(self._ales[0].getMinimalActionSet())
         self.n_actions = len(self._actions)
         self._fire = ale_py.Action.FIRE in self._actions and use_fire_reset
+        # serve: FIRE in place of the agent's action right after a lost life (atari.py doc)
+        self._serve_action = (self._actions.index(ale_py.Action.FIRE)
+                              if serve and ale_py.Action.FIRE in self._actions else None)
+        self._serve = np.zeros(self.num_envs, bool)
         self._rngs = [np.random.default_rng(s) for s in env_seeds(self.seed + 1, self.num_envs)]
         self._stack = np.zeros((self.num_envs, *OBS_SHAPE), np.uint8)
         self._lives = np.zeros(self.num_envs, np.int64)
@@ -127,6 +132,7 @@ class AtariPyEnv(ClosingEnv):
         self._stack[e] = 0
         self._stack[e, ..., -1] = downsample(self._screens[e, 1])
         self._lives[e] = ale.lives()
+        self._serve[e] = False
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         """New games everywhere; `seed` re-seeds the no-op generators."""
@@ -143,6 +149,8 @@ class AtariPyEnv(ClosingEnv):
         if not self._was_reset:
             raise ValueError("call reset() before step()")
         a = check_actions(actions, self.num_envs, self.n_actions)
+        if self._serve_action is not None:
+            a = np.where(self._serve, self._serve_action, a).astype(a.dtype)
         first = self._tracker.pending_reset.copy()
         raw = np.zeros(self.num_envs, np.float32)
         terminated = np.zeros(self.num_envs, bool)
@@ -158,10 +166,13 @@ class AtariPyEnv(ClosingEnv):
             truncated[e] = not over and ale.getEpisodeFrameNumber() >= self.max_episode_frames
             terminated[e] = over or (self.episodic_life and lives < self._lives[e])
             game_over[e] = over or truncated[e]
+            self._serve[e] = self._serve_action is not None and not game_over[e] and \
+                lives < self._lives[e]
             self._lives[e] = lives
         frames = [ale.getEpisodeFrameNumber() for ale in self._ales]
         reward, info = step_info(self._tracker, raw, game_over, first, self._lives, frames,
                                  self.clip_reward)
+        info["action"] = a
         return HostStep(self._stack.copy(), reward, terminated, truncated, info)
 
     def get_state(self) -> dict[str, Any]:
@@ -172,6 +183,7 @@ class AtariPyEnv(ClosingEnv):
                         for ale in self._ales],
                 "rngs": [rng_to_json(r.bit_generator.state) for r in self._rngs],
                 "stack": array_to_json(self._stack), "lives": self._lives.tolist(),
+                "serve": self._serve.tolist(),
                 "tracker": self._tracker.state()}
 
     def set_state(self, state: dict[str, Any]) -> np.ndarray:
@@ -194,6 +206,7 @@ class AtariPyEnv(ClosingEnv):
             rng.bit_generator.state = saved
         self._stack = stack.astype(np.uint8)
         self._lives = np.asarray(state["lives"], np.int64)
+        self._serve = np.asarray(state.get("serve", [False] * self.num_envs), bool)
         self._tracker.restore(state["tracker"])
         self._was_reset = True
         return self._stack.copy()

@@ -53,5 +53,39 @@ class Checkpoints:
             ) from None
         return restored["state"], restored["meta"]
 
+    def restore_part(self, part: dict[str, Any], step: int | None = None
+                     ) -> tuple[Any, dict[str, Any]]:
+        """Only the named part of a saved state, e.g. `{"train": {"params": like}}` (the
+        online network), and the meta of `step` (default: the newest); nothing else (the
+        replay buffer) is read."""
+        step = self.latest() if step is None else step
+        if step is None:
+            raise ConfigError(f"no checkpoint in {self.directory}; train the run first")
+        device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        item = jax.tree.map(ocp.utils.to_shape_dtype_struct, part)
+        restore_args = jax.tree.map(
+            lambda s: ocp.ArrayRestoreArgs(dtype=s.dtype, sharding=device), item)
+        args = ocp.args.Composite(
+            state=ocp.args.PyTreeRestore(item=item, restore_args=restore_args,
+                                         partial_restore=True),
+            meta=ocp.args.JsonRestore())
+        try:
+            restored = self._manager.restore(step, args=args)
+        except (ValueError, OSError, KeyError, TypeError) as err:
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise ConfigError(f"checkpoint {step} in {self.directory} has no readable "
+                              f"{'/'.join(_keys(part))} ({first[:200]})") from None
+        return restored["state"], restored["meta"]
+
     def close(self) -> None:
         self._manager.close()
+
+
+def _keys(tree: dict[str, Any]) -> list[str]:
+    """The chain of single keys at the top of a nested dict (for messages)."""
+    keys = []
+    while isinstance(tree, dict) and len(tree) == 1:
+        key = next(iter(tree))
+        keys.append(str(key))
+        tree = tree[key]
+    return keys

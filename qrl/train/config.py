@@ -29,6 +29,7 @@ class EnvConfig:
     max_episode_steps: int | None = None  # override the env's time limit
     atari_env: str = "vector"     # "vector" (ale-py's C++ env) | "python" (resumes games exactly)
     episodic_life: bool = False   # Atari: a lost life is terminal for the TD target (Nature DQN)
+    serve: bool = False           # Atari: FIRE right after a lost life (baselines' FireReset)
 
 
 @dataclass(frozen=True)

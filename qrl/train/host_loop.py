@@ -49,7 +49,8 @@ def make_env(config: RunConfig, copies: int, seed: int) -> HostEnv:
         build = AtariPyEnv if config.env.atari_env == "python" else make_atari
         return build(config.env.name, copies, seed=seed, sticky=config.env.sticky,
                      clip_reward=config.env.clip_reward, frame_skip=config.agent.frame_skip,
-                     episodic_life=config.env.episodic_life, **kwargs)
+                     episodic_life=config.env.episodic_life, serve=config.env.serve,
+                     **kwargs)
     from qrl.envs.gymnasium_cartpole import make_cartpole
 
     return make_cartpole(copies, seed=seed, max_episode_steps=config.env.max_episode_steps or 500)
@@ -124,7 +125,9 @@ class HostStepper:
             info = ts.info
             reward, next_obs, term, trunc = (jnp.asarray(split_seeds(x, S)) for x in (
                 ts.reward, ts.obs, ts.terminated, ts.truncated))
-            batch = Transition(obs, actions, reward, next_obs, term, trunc)
+            done_actions = jnp.asarray(split_seeds(info["action"], S)).astype(actions.dtype) \
+                if "action" in info else actions   # what the env executed (a serve: FIRE)
+            batch = Transition(obs, done_actions, reward, next_obs, term, trunc)
             self.state = self._observe(self.state, batch,
                                        jnp.asarray(split_seeds(self.first, S)),
                                        jnp.asarray(split_seeds(info["valid"], S)))
