@@ -20,7 +20,7 @@ def row(name: str, frames: str, p: Probe) -> str:
     share = " ".join(f"{x:.2f}" for x in p.actions / max(int(p.actions.sum()), 1))
     return (f"{name:<28}{frames:>10}{p.mean_return:>8.2f} +- {p.stderr:<5.2f}"
             f"{p.lengths.mean():>8.0f}{p.serves.mean():>8.2f}{p.wait_per_serve:>9.1f}"
-            f"{p.wait_fraction:>8.2f}   {share}")
+            f"{p.wait_fraction:>8.2f}{p.q_std:>9.1e}   {share}")
 
 
 def main() -> int:
@@ -51,7 +51,7 @@ def main() -> int:
             raise ConfigError(f"{run} plays {meta['game']}, not {game}; probe one game at a time")
     print(f"{game}, {args.games} games per policy, epsilon {args.epsilon}, seed {args.seed}")
     print(f"{'policy':<28}{'frames':>10}{'return':>8}{'':>9}{'length':>8}{'serves':>8}"
-          f"{'wait/srv':>9}{'waiting':>8}   action share")
+          f"{'wait/srv':>9}{'waiting':>8}{'Q std':>9}   action share")
     results = {}
     jobs = [(str(run), f"{meta.get('frames', 0):,}", q) for run, q, meta in loaded]
     if args.random:

@@ -28,6 +28,15 @@ def test_a_policy_that_always_fires_never_waits():
     assert (p.serves == 4).all()                      # Breakout: 5 lives, 4 serves a game
     assert (p.waits == 0).all() and p.wait_fraction == 0.0
     assert p.actions[1] == p.actions.sum()
+    assert p.q_std == 0.0                             # the same Q for every state
+
+
+def test_q_std_is_the_spread_of_the_q_values_over_states():
+    rng = np.random.default_rng(0)
+    p = probe(lambda obs: rng.normal(0.0, 2.0, (len(obs), 4)), "breakout", games=2, envs=2,
+              epsilon=0.0)
+    assert 1.8 < p.q_std < 2.2                        # N(0, 2) per action
+    assert np.isnan(probe(None, "breakout", games=1, envs=1, epsilon=1.0).q_std)
 
 
 def test_a_policy_that_never_fires_waits_from_its_first_lost_life():

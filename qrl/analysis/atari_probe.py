@@ -41,6 +41,8 @@ class Probe:
     serves: np.ndarray    # [G] lost lives after which the game went on
     waits: np.ndarray     # [G] agent steps from those losses to the next FIRE, summed
     actions: np.ndarray   # [n_actions] how often each action was taken (all steps played)
+    q_std: float = float("nan")  # std of Q over the states played, mean over actions (a
+    #                              dead network answers every state alike: 0); nan: random
 
     @property
     def mean_return(self) -> float:
@@ -66,6 +68,7 @@ class Probe:
                 "mean_length": float(self.lengths.mean()),
                 "serves_per_game": float(self.serves.mean()),
                 "wait_per_serve": self.wait_per_serve, "wait_fraction": self.wait_fraction,
+                "q_std": self.q_std,
                 "action_share": (self.actions / max(int(self.actions.sum()), 1)).tolist(),
                 "returns": self.returns.tolist(), "lengths": self.lengths.tolist(),
                 "serves": self.serves.tolist(), "waits": self.waits.tolist()}
@@ -88,6 +91,7 @@ def probe(q_function: QFunction | None, game: str, games: int, envs: int = 8, se
     n = env.n_actions
     done_games: list[tuple[float, int, int, int]] = []
     actions_taken = np.zeros(n, np.int64)
+    q_sum, q_sq, q_count = np.zeros(n), np.zeros(n), 0
     pending = np.zeros(envs, bool)       # a life was lost and no FIRE since
     serves = np.zeros(envs, np.int64)
     waits = np.zeros(envs, np.int64)
@@ -101,7 +105,9 @@ def probe(q_function: QFunction | None, game: str, games: int, envs: int = 8, se
             if q_function is None:
                 actions = random_actions
             else:
-                greedy = np.asarray(q_function(obs))[:, :n].argmax(axis=1)
+                q = np.asarray(q_function(obs), np.float64)[:, :n]
+                greedy = q.argmax(axis=1)
+                q_sum, q_sq, q_count = q_sum + q.sum(0), q_sq + (q * q).sum(0), q_count + envs
                 actions = np.where(explore, random_actions, greedy)
             counted = ~first                   # an autoreset step ignores its action
             np.add.at(actions_taken, actions[counted], 1)
@@ -129,7 +135,11 @@ def probe(q_function: QFunction | None, game: str, games: int, envs: int = 8, se
     finally:
         env.close()
     r, length, s, w = (np.asarray(x) for x in zip(*done_games[:games], strict=True))
-    return Probe(game, float(epsilon), r, length, s, w, actions_taken)
+    q_std = float("nan")
+    if q_count:
+        mean = q_sum / q_count
+        q_std = float(np.sqrt(np.maximum(q_sq / q_count - mean**2, 0.0)).mean())
+    return Probe(game, float(epsilon), r, length, s, w, actions_taken, q_std)
 
 
 def load_q_function(run_dir: str | Path, seed: int = 0) -> tuple[QFunction, dict]:
