@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from qrl.analysis.random_play import standard_error
 from qrl.envs.atari import OBS_SHAPE, fire_action, make_atari, n_actions
 from qrl.errors import ConfigError
 from qrl.models.qnetwork import make_q_network
@@ -50,8 +51,7 @@ class Probe:
 
     @property
     def stderr(self) -> float:
-        n = len(self.returns)
-        return float(self.returns.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+        return standard_error(self.returns)
 
     @property
     def wait_per_serve(self) -> float:

@@ -10,6 +10,12 @@ import numpy as np
 from qrl.envs.atari import make_atari
 
 
+def standard_error(x: np.ndarray) -> float:
+    """The standard error of the mean of x (nan for fewer than 2 values)."""
+    n = len(x)
+    return float(np.std(x, ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+
+
 @dataclass(frozen=True)
 class RandomPlay:
     """Scores of `games` finished games of uniformly random actions."""
@@ -25,8 +31,7 @@ class RandomPlay:
 
     @property
     def stderr(self) -> float:
-        n = len(self.returns)
-        return float(self.returns.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+        return standard_error(self.returns)
 
     @property
     def median_length(self) -> float:
