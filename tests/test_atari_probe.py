@@ -93,6 +93,15 @@ def test_load_q_function_reads_the_runs_network(tmp_path):
         load_q_function(run, seed=2)
 
 
+def test_a_run_without_checkpoints_is_a_config_error_and_stays_as_it_was(tmp_path):
+    run = tmp_path / "fresh"
+    RunConfig(env=EnvConfig("breakout", "atari"), model=ModelConfig(variant="nature"),
+              agent=DDQNConfig(), seeds=1, total_frames=10**6).save(run)
+    with pytest.raises(ConfigError, match="no checkpoint"):
+        load_q_function(run)
+    assert sorted(p.name for p in run.iterdir()) == ["config.json"]
+
+
 def test_cli_probes_a_run_and_random_play(tmp_path):
     run, _, _ = fabricated_run(tmp_path)
     out = tmp_path / "probe.json"
