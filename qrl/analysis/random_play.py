@@ -22,7 +22,7 @@ class RandomPlay:
 
     game: str
     sticky: float
-    returns: np.ndarray   # [games] clipped-reward returns (raw score where rewards are 0/1)
+    returns: np.ndarray   # [games] raw scores (the env's episode_return, as in the runs' metrics)
     lengths: np.ndarray   # [games] agent steps
 
     @property
