@@ -39,3 +39,15 @@ def test_row_of_a_run_folder(tmp_path):
     assert row.evals == ((100_000, 5.0),)
     table = markdown([row], (100_000, 1e6))
     assert "| r | nature | dopamine | 0.20M | 1.00 | 4.60 |  | 5.00 | 5.0x |" in table
+
+
+def test_protocol_names_the_atari_env_options_set():
+    from qrl.train.runs import protocol_of
+
+    assert protocol_of({"agent": {"optimizer": "rmsprop"}}) == "dopamine"
+    assert protocol_of({"agent": {"optimizer": "rmsprop"},
+                        "env": {"serve": True, "episodic_life": False}}) == "dopamine+serve"
+    assert protocol_of({"agent": {}, "env": {"serve": True, "episodic_life": True}}) == \
+        "paper+serve+life"
+    assert protocol_of({"agent": {"target_update": "soft+hard"}, "env": {"serve": False}}) == \
+        "released"

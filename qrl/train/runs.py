@@ -182,15 +182,19 @@ class Run:
 
 
 def protocol_of(config: dict[str, Any]) -> str:
-    """"paper", "released" or "dopamine" from the agent settings a run saved."""
+    """"paper", "released" or "dopamine" from the agent settings a run saved, with "+serve"
+    and "+life" for the Atari env options `serve` and `episodic_life` when set (so runs that
+    differ only there are told apart in tables and figures)."""
     agent = config.get("agent", {})
-    if not isinstance(agent, dict):
-        return "paper"
-    if agent.get("optimizer") == "rmsprop":
-        return "dopamine"
-    if agent.get("target_update") == "soft+hard":
-        return "released"
-    return "paper"
+    base = "paper"
+    if isinstance(agent, dict) and agent.get("optimizer") == "rmsprop":
+        base = "dopamine"
+    elif isinstance(agent, dict) and agent.get("target_update") == "soft+hard":
+        base = "released"
+    env = config.get("env", {})
+    options = [name for key, name in (("serve", "serve"), ("episodic_life", "life"))
+               if isinstance(env, dict) and env.get(key) is True]
+    return "+".join([base, *options])
 
 
 def load_run(run_dir: str | Path) -> Run:
