@@ -151,7 +151,8 @@ def load_q_function(run_dir: str | Path, seed: int = 0) -> tuple[QFunction, dict
     if config.env.backend != "atari":
         raise ConfigError(f"{run_dir} is a {config.env.backend} run; the probe plays Atari")
     if not 0 <= seed < config.seeds:
-        raise ConfigError(f"--seed {seed}: {run_dir} has seeds 0..{config.seeds - 1}")
+        raise ConfigError(f"run seed {seed}: {run_dir} has seeds 0..{config.seeds - 1} "
+                          "(--run-seed)")
     if not (run_dir / "checkpoints").is_dir():  # (opening one would create the folder)
         raise ConfigError(f"no checkpoint in {run_dir}; train the run first")
     model = dataclasses.replace(config.model, shots=None)
