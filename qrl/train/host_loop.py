@@ -112,6 +112,7 @@ class HostStepper:
         self.obs = self.env.reset()
         self.first = np.ones(S * E, bool)
         self.episodes = np.zeros(S, np.int32)
+        self.serve = config.env.serve
 
     def advance(self, step: int, n: int) -> Advance:
         S, E, cfg = self.config.seeds, self.config.env.num_envs, self.config.agent
@@ -125,8 +126,9 @@ class HostStepper:
             info = ts.info
             reward, next_obs, term, trunc = (jnp.asarray(split_seeds(x, S)) for x in (
                 ts.reward, ts.obs, ts.terminated, ts.truncated))
+            # what the env executed: with serve, FIRE after a lost life (else the agent's own)
             done_actions = jnp.asarray(split_seeds(info["action"], S)).astype(actions.dtype) \
-                if "action" in info else actions   # what the env executed (a serve: FIRE)
+                if self.serve else actions
             batch = Transition(obs, done_actions, reward, next_obs, term, trunc)
             self.state = self._observe(self.state, batch,
                                        jnp.asarray(split_seeds(self.first, S)),
