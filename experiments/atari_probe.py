@@ -32,7 +32,8 @@ def main() -> int:
     p.add_argument("--envs", type=positive, default=8, help="emulators played in parallel")
     p.add_argument("--epsilon", type=float, default=0.01,
                    help="exploration while probing (training's final epsilon: 0.01)")
-    p.add_argument("--sticky", type=float, default=0.0, help="repeat-action probability")
+    p.add_argument("--sticky", type=float, default=None,
+                   help="repeat-action probability (default: each run's own; random play: 0)")
     p.add_argument("--run-seed", type=int, default=0, help="which of a run's seeds to play")
     p.add_argument("--seed", type=int, default=0, help="the probe's games and exploration")
     p.add_argument("--out", type=Path, help="also write every probe's games to this JSON file")
@@ -53,14 +54,16 @@ def main() -> int:
     print(f"{'policy':<28}{'frames':>10}{'return':>8}{'':>9}{'length':>8}{'serves':>8}"
           f"{'wait/srv':>9}{'waiting':>8}{'Q std':>9}   action share")
     results = {}
-    jobs = [(str(run), f"{meta.get('frames', 0):,}", q) for run, q, meta in loaded]
+    jobs = [(str(run), f"{meta.get('frames', 0):,}", q, meta["sticky"])
+            for run, q, meta in loaded]
     if args.random:
-        jobs.append(("random", "-", None))
-    for name, frames, q in jobs:
+        jobs.append(("random", "-", None, 0.0))
+    for name, frames, q, own_sticky in jobs:
         eps = 1.0 if q is None else args.epsilon
-        result = probe(q, game, args.games, args.envs, args.seed, eps, args.sticky)
+        sticky = own_sticky if args.sticky is None else args.sticky
+        result = probe(q, game, args.games, args.envs, args.seed, eps, sticky)
         print(row(Path(name).name if q is not None else name, frames, result), flush=True)
-        results[name] = dict(result.to_dict(), frames=frames)
+        results[name] = dict(result.to_dict(), frames=frames, sticky=sticky)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(results, indent=1))

@@ -65,10 +65,11 @@ def test_bad_epsilon_is_a_config_error():
         probe(None, "breakout", games=1, epsilon=1.5)
 
 
-def fabricated_run(tmp_path, frames=12_345):
+def fabricated_run(tmp_path, frames=12_345, sticky=0.0):
     """A run folder whose one checkpoint holds a `nature` network (and a stand-in buffer)."""
-    cfg = RunConfig(env=EnvConfig("breakout", "atari"), model=ModelConfig(variant="nature"),
-                    agent=DDQNConfig(), seeds=2, total_frames=10**6)
+    cfg = RunConfig(env=EnvConfig("breakout", "atari", sticky=sticky),
+                    model=ModelConfig(variant="nature"), agent=DDQNConfig(), seeds=2,
+                    total_frames=10**6)
     run = tmp_path / "run"
     cfg.save(run)
     net = make_q_network(cfg.model, (84, 84, 4), 4)
@@ -103,7 +104,7 @@ def test_a_run_without_checkpoints_is_a_config_error_and_stays_as_it_was(tmp_pat
 
 
 def test_cli_probes_a_run_and_random_play(tmp_path):
-    run, _, _ = fabricated_run(tmp_path)
+    run, _, _ = fabricated_run(tmp_path, sticky=0.25)   # the run is probed with its own
     out = tmp_path / "probe.json"
     res = subprocess.run([sys.executable, "-m", "experiments.atari_probe", str(run), "--random",
                           "--games", "1", "--envs", "1", "--out", str(out)],
@@ -112,6 +113,7 @@ def test_cli_probes_a_run_and_random_play(tmp_path):
     assert "12,345" in res.stdout and "random" in res.stdout
     saved = json.loads(out.read_text())
     assert set(saved) == {str(run), "random"} and saved["random"]["games"] == 1
+    assert saved[str(run)]["sticky"] == 0.25 and saved["random"]["sticky"] == 0.0
 
 
 @pytest.mark.parametrize("args, message", [

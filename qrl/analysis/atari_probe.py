@@ -144,8 +144,9 @@ def probe(q_function: QFunction | None, game: str, games: int, envs: int = 8, se
 
 def load_q_function(run_dir: str | Path, seed: int = 0) -> tuple[QFunction, dict]:
     """The online network of seed `seed` from a run folder's newest checkpoint, as a jitted
-    Q-function, and that checkpoint's meta (frames, ...). Only the network's parameters are
-    read (JSON config, orbax arrays; no code). A `--shots` run is probed with exact readouts."""
+    Q-function, and that checkpoint's meta (frames; the run's game, variant and sticky).
+    Only the network's parameters are read (JSON config, orbax arrays; no code). A `--shots`
+    run is probed with exact readouts."""
     run_dir = Path(run_dir)
     config = RunConfig.load(run_dir)
     if config.env.backend != "atari":
@@ -167,5 +168,6 @@ def load_q_function(run_dir: str | Path, seed: int = 0) -> tuple[QFunction, dict
         ckpt.close()
     params = jax.tree.map(lambda a: a[seed], state["train"]["params"])
     apply = jax.jit(net.apply)
-    meta = dict(meta, game=config.env.name, variant=config.model.variant)
+    meta = dict(meta, game=config.env.name, variant=config.model.variant,
+                sticky=config.env.sticky)
     return (lambda obs: np.asarray(apply(params, jnp.asarray(obs)))), meta
