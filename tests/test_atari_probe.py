@@ -54,6 +54,7 @@ def test_a_policy_that_never_fires_waits_from_its_first_lost_life():
     assert p.lengths[0] == frames // 4                # cut by the time limit
 
 
+@pytest.mark.slow  # ~40 s; the always-FIRE test already catches a FIRE counted as a wait
 def test_random_play_waits_three_steps_per_serve():
     p = probe(None, "breakout", games=100, envs=8, seed=1, epsilon=1.0)
     assert p.serves.sum() == 400                      # 4 a game
