@@ -17,7 +17,6 @@ import collections
 import gzip
 import json
 import re
-import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -25,16 +24,12 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-from benchmarks.simulator import machine
+from benchmarks.simulator import machine, median_time
 
 
 def median_ms(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return round(1e3 * statistics.median(times), 2)
+    """Median ms of `fn()` (benchmarks.simulator.median_time's loop)."""
+    return round(1e3 * median_time(fn, (), repeats), 2)
 
 
 def top_ops(fn, repeats: int, top: int) -> list[tuple[str, float]]:
