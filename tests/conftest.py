@@ -2,8 +2,44 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import sys
+import tempfile
+
 import numpy as np
 import pytest
+
+_CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
+
+
+def pytest_configure(config):
+    """One XLA compilation cache for the whole test run, shared by the xdist workers.
+
+    Many tests compile the same program again (a run and its resume, the CLI subprocesses,
+    one model under several checks); the cache turns those compiles into file reads. It is
+    keyed on the program, the flags and the jax version, so it cannot change a result. The
+    controller makes it before it starts the workers (they inherit the variable) and
+    removes it at the end; a directory the caller set is used as it is and kept.
+    """
+    if hasattr(config, "workerinput") or os.environ.get(_CACHE_ENV):
+        return
+    path = tempfile.mkdtemp(prefix="qrl-test-xla-cache-")
+    config._qrl_xla_cache = path
+    os.environ[_CACHE_ENV] = path
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+    if "jax" in sys.modules:  # a plugin imported jax before this hook: tell it directly
+        import jax
+
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+
+
+def pytest_unconfigure(config):
+    path = getattr(config, "_qrl_xla_cache", None)
+    if path:
+        shutil.rmtree(path, ignore_errors=True)
 
 cirq = pytest.importorskip("cirq")
 

@@ -136,16 +136,21 @@ def grad_temp_bytes(circuit, diff):
     return stats.temp_size_in_bytes
 
 
+STATE_BYTES = 8 * 2**10 * 8  # 10 qubits, 8 samples, complex64: 64 KiB
+
+
 def test_adjoint_memory_does_not_grow_with_depth():
-    n = 10  # state of 8 samples: 8 * 1024 * 8 bytes = 64 KiB
-    state_bytes = 8 * 2**n * 8
-    shallow = grad_temp_bytes(deep_circuit(n, 4), "adjoint")
-    deep = grad_temp_bytes(deep_circuit(n, 64), "adjoint")
+    shallow = grad_temp_bytes(deep_circuit(10, 4), "adjoint")
+    deep = grad_temp_bytes(deep_circuit(10, 64), "adjoint")
     # 60 more layers add only their angles (per sample), far less than a state per layer
-    assert (deep - shallow) / 60 < state_bytes / 4
-    backprop_shallow = grad_temp_bytes(deep_circuit(n, 4), "backprop")
-    backprop_deep = grad_temp_bytes(deep_circuit(n, 64), "backprop")
-    assert (backprop_deep - backprop_shallow) / 60 > state_bytes  # the reference stores states
+    assert (deep - shallow) / 60 < STATE_BYTES / 4
+
+
+@pytest.mark.slow  # out of make test (CI time): the control, that the measure sees states
+def test_backprop_memory_grows_a_state_per_layer():
+    shallow = grad_temp_bytes(deep_circuit(10, 4), "backprop")
+    deep = grad_temp_bytes(deep_circuit(10, 64), "backprop")
+    assert (deep - shallow) / 60 > STATE_BYTES  # the reference stores states
 
 
 @pytest.mark.parametrize("method", [pytest.param("pairs", marks=pytest.mark.slow), "blocks"])

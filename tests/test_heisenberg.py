@@ -46,11 +46,9 @@ def test_readouts_match_cirq(arch, n, actions, output):
         np.testing.assert_allclose(out[b], ref, atol=1e-4)
 
 
-@pytest.mark.parametrize("arch,n,actions,output", [
-    CASES[1], pytest.param(*CASES[4], marks=pytest.mark.slow),  # make test: one case (CI
-    # time); the D outputs (gradients also in the complex128 test) in make test-slow
-    pytest.param(*CASES[3], marks=pytest.mark.slow),
-    pytest.param(*CASES[5], marks=pytest.mark.slow)])
+@pytest.mark.slow  # out of make test (CI time): there the engine's adjoint and shift rule
+# meet jax.grad through the D5Q model (test_models), and its readouts meet Cirq (above)
+@pytest.mark.parametrize("arch,n,actions,output", [CASES[1], CASES[4], CASES[3], CASES[5]])
 def test_gradients_match_statevector_engine(arch, n, actions, output):
     circuit = build_circuit(arch, n, actions, output)
     inputs, weights = values(circuit, 4, seed=n)
@@ -97,15 +95,21 @@ def test_complex128_against_cirq_and_finite_differences(arch, output):
             assert np.isclose(float(got), fd / (2 * eps), atol=1e-6), which
 
 
-def test_auto_uses_it_and_the_three_methods_agree():
-    circuit = build_circuit("paper", 5, 4, "Q")
-    assert auto_method(circuit) == "heisenberg"
+def test_auto_uses_it_where_a_suffix_folds():
+    assert auto_method(build_circuit("paper", 5, 4, "Q")) == "heisenberg"
     assert auto_method(build_circuit("paper", 10, 4, "Q")) == "blocks"
     assert suffix_start(build_circuit("paper", 5, 4, reupload=True)) == 3  # after re-upload
     enc = LayerStack(5)
     enc.add("enc", [(hea_layer(range(5)), "input")])
     assert suffix_start(enc.build(((0,),), "enc")) is None  # nothing to fold
     assert auto_method(enc.build(((0,),), "enc")) == "pairs"
+
+
+@pytest.mark.slow  # out of make test (CI time): test_models checks the three methods on D5Q,
+# whose circuit takes this engine
+def test_the_three_methods_agree_on_it():
+    circuit = build_circuit("paper", 5, 4, "Q")
+    assert auto_method(circuit) == "heisenberg"
     inputs, weights = values(circuit, 3, seed=5)
     c = jnp.asarray(np.random.default_rng(7).normal(size=circuit.n_readouts), jnp.float32)
     out = {d: grads(compile_circuit(circuit, d), inputs, weights, c)

@@ -34,6 +34,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from qrl.models.initializers import glorot_uniform
 from qrl.models.preprocess import frame_shape, is_small_frame, scale_frames
 
 ConvSpec = tuple[int, int, int]  # (features, kernel, stride); square kernel and stride
@@ -42,7 +43,7 @@ Init = Callable[..., Any]
 KINDS = ("dense", "conv", "vector")
 ARCHS = ("paper", "released")
 
-_DEFAULT_INIT = nn.initializers.glorot_uniform()
+_DEFAULT_INIT = glorot_uniform()  # Keras's default; drawn flat: conv kernels compile ~8x faster
 
 
 def conv_out_size(size: int, kernel: int, stride: int) -> int:
