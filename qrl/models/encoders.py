@@ -43,7 +43,7 @@ Init = Callable[..., Any]
 KINDS = ("dense", "conv", "vector")
 ARCHS = ("paper", "released")
 
-_DEFAULT_INIT = glorot_uniform()  # Keras's default; drawn flat: conv kernels compile ~8x faster
+_DEFAULT_INIT = glorot_uniform()  # Keras's default, drawn flat (compiles faster)
 
 
 def conv_out_size(size: int, kernel: int, stride: int) -> int:
