@@ -17,12 +17,13 @@ import jax
 import numpy as np
 
 from benchmarks.simulator import machine
-from qrl.models.encoders import ConvEncoder, make_encoder
+from qrl.models.classical import make_classical
+from qrl.models.encoders import make_encoder
 
 ENCODERS = {
     "conv-paper": make_encoder("conv", "paper", (84, 84, 4), 72),
     "conv-released": make_encoder("conv", "released", (84, 84, 4), 48),
-    "nature": ConvEncoder(n_outputs=4, convs=((32, 8, 4), (64, 4, 2), (64, 3, 1)), hidden=(512,)),
+    "nature": make_classical("nature", (84, 84, 4), 4),
 }
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import sys
 import tempfile
 
 import numpy as np
@@ -20,20 +19,15 @@ def pytest_configure(config):
     one model under several checks); the cache turns those compiles into file reads. It is
     keyed on the program, the flags and the jax version, so it cannot change a result. The
     controller makes it before it starts the workers (they inherit the variable) and
-    removes it at the end; a directory the caller set is used as it is and kept.
+    removes it at the end; a directory the caller set is used as it is and kept. jax reads
+    these variables when it is imported, which is after this hook (collection).
     """
     if hasattr(config, "workerinput") or os.environ.get(_CACHE_ENV):
         return
     path = tempfile.mkdtemp(prefix="qrl-test-xla-cache-")
     config._qrl_xla_cache = path
     os.environ[_CACHE_ENV] = path
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
-    if "jax" in sys.modules:  # a plugin imported jax before this hook: tell it directly
-        import jax
-
-        jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")  # default 1 s
 
 
 def pytest_unconfigure(config):
