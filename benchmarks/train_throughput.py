@@ -1,6 +1,8 @@
 """Training frames per second of `experiments.atari` (Breakout), compile time excluded.
 
     python -m benchmarks.train_throughput --variants D5Q D10Q D15Q C10Q classical --seeds 1 5
+    python -m benchmarks.train_throughput --variants nature D5D --seeds 1 --protocol dopamine \
+        --buffer 750000
 
 For each (variant, seeds) this builds the real training run (host Atari loop, jitted and
 seed-vmapped act / store / learn), runs a warm-up that compiles everything, then times
@@ -25,7 +27,8 @@ PAPER_FPS_PER_CORE = {5: 1e7 / (18 * 3600) / 8, 10: 1e7 / (40 * 3600) / 8,
                       15: 1e7 / (65 * 3600) / 8}
 
 
-def measure(variant: str, seeds: int, steps: int, warmup: int) -> dict:
+def measure(variant: str, seeds: int, steps: int, warmup: int, buffer: int = 5000,
+            protocol: str = "paper") -> dict:
     """Frames/s of one configuration's training loop after compilation."""
     from experiments.atari import config_from_args, parser
     from qrl.train.host_loop import train_host
@@ -34,8 +37,9 @@ def measure(variant: str, seeds: int, steps: int, warmup: int) -> dict:
     total = warmup + steps
     args = parser().parse_args(["--variant", variant, "--game", "breakout", "--seeds",
                                 str(seeds), "--frames", str(4 * total), "--learning-starts",
-                                "64", "--buffer", "5000", "--eval-episodes", "1",
-                                "--eval-max-steps", "1", "--no-tensorboard"])
+                                "64", "--buffer", str(buffer), "--protocol", protocol,
+                                "--eval-episodes", "1", "--eval-max-steps", "1",
+                                "--no-tensorboard"])
     # progress (what the timer reads) is reported once per chunk: 100-step chunks
     config = dataclasses.replace(config_from_args(args), chunk_steps=100)
     with tempfile.TemporaryDirectory() as tmp:
@@ -61,7 +65,8 @@ def measure(variant: str, seeds: int, steps: int, warmup: int) -> dict:
     fps = frames / (marks["end"] - marks["start"])
     cores = os.cpu_count() or 1
     qubits = int("".join(c for c in variant if c.isdigit()) or 0)
-    row = {"variant": variant, "seeds": seeds, "frames_per_s": round(fps, 1),
+    row = {"variant": variant, "seeds": seeds, "buffer": buffer, "protocol": protocol,
+           "frames_per_s": round(fps, 1),
            "frames_per_s_per_seed": round(fps / seeds, 1),
            "frames_per_s_per_core": round(fps / cores, 2), "machine": machine()}
     if qubits in PAPER_FPS_PER_CORE:
@@ -76,10 +81,15 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 5])
     p.add_argument("--steps", type=int, default=400, help="timed agent steps")
     p.add_argument("--warmup", type=int, default=100, help="untimed agent steps (compile)")
+    p.add_argument("--buffer", type=int, default=5000,
+                   help="replay capacity (frames) per seed; sampling reads per-block counts "
+                        "over all of it, so a run's own size (e.g. 750000) times what it pays")
+    p.add_argument("--protocol", default="paper", help="experiments.atari's --protocol")
     args = p.parse_args(argv)
     for variant in args.variants:
         for seeds in args.seeds:
-            print(json.dumps(measure(variant, seeds, args.steps, args.warmup)), flush=True)
+            print(json.dumps(measure(variant, seeds, args.steps, args.warmup, args.buffer,
+                                     args.protocol)), flush=True)
 
 
 if __name__ == "__main__":

@@ -214,3 +214,26 @@ def test_bad_input_raises_clear_errors():
         fb.add(state, jnp.zeros(SHAPE, jnp.uint8), *args)
     with pytest.raises(ValueError, match="capacity"):
         fb.init(8, 2, SHAPE)
+
+
+_NTH = jax.jit(fb._nth_valid, static_argnums=2)
+
+
+@pytest.mark.parametrize("n", [1, 5, fb.SEARCH_BLOCK, fb.SEARCH_BLOCK + 1, 3 * fb.SEARCH_BLOCK - 7])
+@pytest.mark.parametrize("density", [0.0, 0.002, 0.5, 1.0])
+def test_nth_valid_is_the_rth_true_entry(n, density):
+    """The two-level search draws what one flat search over the whole mask draws: with the
+    same r (the first draw of `randint(key, 0, #True)`), entry number r of the True ones in
+    flat order (numpy's flatnonzero), N - 1 where none is True; the draws spread over all."""
+    rng = np.random.default_rng(n)
+    mask = rng.random(n) < density
+    if density == 0.002:
+        mask[-1] = True  # a lone True in the short last block
+    key = jax.random.key(n)
+    got = np.asarray(_NTH(jnp.asarray(mask), key, 512))
+    true = np.flatnonzero(mask)
+    r = np.asarray(jax.random.randint(key, (512,), 0, max(true.size, 1)))
+    want = true[r] if true.size else np.full(512, n - 1)
+    np.testing.assert_array_equal(got, want)
+    if true.size > 1:
+        assert np.unique(got).size > min(true.size, 512) // 4

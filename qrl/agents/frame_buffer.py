@@ -159,13 +159,36 @@ def _keep(start: jax.Array) -> jax.Array:
     return jnp.concatenate([~later, jnp.ones_like(start[:, :1])], axis=-1)
 
 
+SEARCH_BLOCK = 1024  # entries per block of `_nth_valid`'s two-level search
+
+
+def _nth_valid(mask: jax.Array, key: jax.Array, batch_size: int) -> jax.Array:
+    """[B] flat indices of the r-th True entries of `mask` [N], r uniform in [0, #True)
+    (N - 1 where none is True): the flat cumsum + searchsorted over all N entries, done in
+    two levels (per-block counts, then one block per draw) so that a draw reads O(N / block
+    + block) counts, not a scan over the whole buffer (8 ms at 750k entries on a CPU core)."""
+    n, k = mask.shape[0], SEARCH_BLOCK
+    full = n // k  # whole blocks; a short last block holds the rest (a pad ran 6x slower)
+    per_block = jnp.sum(mask[:full * k].reshape(full, k), axis=1, dtype=jnp.int32)
+    if n % k:
+        per_block = jnp.concatenate([per_block, jnp.sum(mask[full * k:], dtype=jnp.int32)[None]])
+    blocks = per_block.shape[0]
+    upto = jnp.cumsum(per_block, dtype=jnp.int32)  # [blocks] True entries up to each end
+    r = jax.random.randint(key, (batch_size,), 0, jnp.maximum(upto[-1], 1))
+    block = jnp.minimum(jnp.sum(upto[None, :] <= r[:, None], axis=1), blocks - 1)
+    idx = block[:, None] * k + jnp.arange(k)  # [B, k] the drawn blocks' entries
+    inside = mask[jnp.minimum(idx, n - 1)] & (idx < n)
+    within = jnp.cumsum(inside, axis=1, dtype=jnp.int32)
+    before = upto[block] - per_block[block]
+    j = jnp.sum(within <= (r - before)[:, None], axis=1)
+    return jnp.minimum(block * k + j, n - 1).astype(jnp.int32)
+
+
 def sample(state: FrameBufferState, key: jax.Array, batch_size: int) -> Transition:
     """`batch_size` transitions uniform over valid entries; obs [B, H, W, S] uint8, zero-masked."""
     num_envs, capacity = state.action.shape
     s = state.stack_size
-    counts = jnp.cumsum(valid_mask(state).reshape(-1), dtype=jnp.int32)
-    r = jax.random.randint(key, (batch_size,), 0, jnp.maximum(counts[-1], 1))
-    flat = jnp.minimum(jnp.searchsorted(counts, r, side="right"), num_envs * capacity - 1)
+    flat = _nth_valid(valid_mask(state).reshape(-1), key, batch_size)
     env, i = flat // capacity, flat % capacity
     slots = (i[:, None] + jnp.arange(-(s - 1), 2)) % capacity  # [B, S+1]: i-S+1 .. i+1
     rows = env[:, None]
