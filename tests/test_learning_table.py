@@ -51,3 +51,18 @@ def test_protocol_names_the_atari_env_options_set():
         "paper+serve+life"
     assert protocol_of({"agent": {"target_update": "soft+hard"}, "env": {"serve": False}}) == \
         "released"
+
+
+def test_a_finished_run_has_its_last_mark_though_its_last_episode_ended_short(tmp_path):
+    """A run that trained its 200,000 frames but whose last episode ended at 199,000 shows
+    the 200k mark (its last 100 episodes); the same metrics unfinished show no 200k mark."""
+    returns = [float(i) for i in range(199)]
+    frames = [1000.0 * (i + 1) for i in range(199)]
+    run = _run(tmp_path, {}, returns, frames)
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**config, "total_frames": 200_000}))
+    assert learning_row(run, (200_000,)).at_marks == (None,)
+    (run / "results.json").write_text(json.dumps({"finished": True}))
+    row = learning_row(run, (200_000,))
+    assert row.at_marks == (float(np.mean(np.arange(99.0, 199.0))),)
+    assert row.frames_done == 200_000

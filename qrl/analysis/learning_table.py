@@ -44,10 +44,11 @@ class LearningRow:
 
 
 def trailing_mean(frames: np.ndarray, returns: np.ndarray, mark: float,
-                  window: int = WINDOW) -> float | None:
+                  window: int = WINDOW, reached: float = 0.0) -> float | None:
     """Mean of the last `window` episodes that ended at or before `mark` frames (None if
-    the run has not reached `mark`)."""
-    if frames.size == 0 or frames[-1] < mark:
+    the run has not reached `mark`: its last episode's end, or `reached`, the frames a
+    finished run trained, whose last episode may end a few frames short of them)."""
+    if frames.size == 0 or max(frames[-1], reached) < mark:
         return None
     upto = returns[frames <= mark]
     return float(np.mean(upto[-window:])) if upto.size else None
@@ -58,17 +59,18 @@ def learning_row(run_dir: str | Path, marks: tuple[float, ...]) -> LearningRow:
     run_dir = Path(run_dir)
     config = load_config(run_dir)
     per_seed = load_metrics(run_dir)
+    results = load_results(run_dir) or {}
+    reached = float(config.get("total_frames", 0)) if results.get("finished") else 0.0
     randoms, at, last, done, evals = [], [], [], [], {}
     for records in per_seed.values():
         f, r = (np.asarray(x) for x in series(records))
         if r.size:
             randoms.append(float(np.mean(r[:RANDOM_EPISODES])))
             last.append(float(np.mean(r[-WINDOW:])))
-            done.append(float(f[-1]))
-        at.append([trailing_mean(f, r, m) for m in marks])
+            done.append(max(float(f[-1]), reached))
+        at.append([trailing_mean(f, r, m, reached=reached) for m in marks])
         for fe, re in zip(*series(records, kind="eval"), strict=True):
             evals.setdefault(fe, []).append(re)
-    results = load_results(run_dir) or {}
     final = results.get("final_eval_return") if results.get("finished") else None
 
     def mean(values: list[float | None]) -> float | None:
