@@ -121,7 +121,6 @@ def steps(variants: list[str], buffer: int, blocks: int, n: int) -> None:
             jax.tree.leaves(runs["after"].state.train.params), strict=True))
         b, a = float(np.median(ms["before"])), float(np.median(ms["after"]))
         print(json.dumps({"variant": variant, "buffer": buffer,
-                          "seed_axis": runs["after"].seed_axis,
                           "before_ms_per_step": round(b, 2), "after_ms_per_step": round(a, 2),
                           "speedup": round(b / a, 2), "same_params": same,
                           "machine": machine()}), flush=True)
