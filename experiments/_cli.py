@@ -82,6 +82,15 @@ def add_shots_flag(p: argparse.ArgumentParser) -> None:
                    help="N-shot readouts and shift-rule gradients on shots (default: exact)")
 
 
+def add_engine_flag(p: argparse.ArgumentParser) -> None:
+    """`--engine`: the circuit simulator (qrl/quantum/engines.py); auto picks by size."""
+    from qrl.quantum.engines import METHODS
+
+    p.add_argument("--engine", default="auto", choices=METHODS,
+                   help="circuit simulator: auto (default, by size and backend), heisenberg, "
+                        "blocks, pairs, or host (CPU: compiled numba loops; adjoint only)")
+
+
 def agent_from_args(defaults, args: argparse.Namespace, total_frames: int):
     """`defaults` with the flags of `add_agent_flags` applied (a run of `total_frames`)."""
     import dataclasses

@@ -15,7 +15,14 @@ import json
 import sys
 from pathlib import Path
 
-from experiments._cli import Parser, add_shots_flag, guarded, positive, print_config
+from experiments._cli import (
+    Parser,
+    add_engine_flag,
+    add_shots_flag,
+    guarded,
+    positive,
+    print_config,
+)
 from qrl.agents.config import DDQNConfig
 from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig, make_q_network
@@ -67,6 +74,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--diff", default="adjoint",
                    choices=DIFF_METHODS)
     add_shots_flag(p)
+    add_engine_flag(p)
     p.add_argument("--symbol-order", default="circuit", choices=SYMBOL_ORDERS)
     p.add_argument("--qubits", type=positive, help="override the variant's qubit count")
     p.add_argument("--reupload", action="store_true", help="data re-uploading")
@@ -96,7 +104,7 @@ def model_config(args: argparse.Namespace) -> ModelConfig:
     return ModelConfig(variant=args.variant, arch=args.arch, qubits=args.qubits,
                        diff=args.diff, symbol_order=args.symbol_order, reupload=args.reupload,
                        identity_init=args.identity_init, output_scaling=args.output_scaling,
-                       shots=args.shots)
+                       shots=args.shots, engine=args.engine)
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:

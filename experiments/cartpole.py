@@ -14,6 +14,7 @@ from pathlib import Path
 from experiments._cli import (
     Parser,
     add_agent_flags,
+    add_engine_flag,
     add_shots_flag,
     agent_from_args,
     guarded,
@@ -54,6 +55,7 @@ def parser() -> argparse.ArgumentParser:
                    choices=DIFF_METHODS)
     add_agent_flags(p, CARTPOLE_AGENT)
     add_shots_flag(p)
+    add_engine_flag(p)
     p.add_argument("--eval-every", type=positive, default=10_000, help="env steps")
     p.add_argument("--chunk", type=positive, default=1_000, help="steps per jitted chunk")
     p.add_argument("--out", type=Path, default=Path("runs/cartpole"))
@@ -71,7 +73,8 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
         env=EnvConfig(name="CartPole-v1", backend=args.env,
                       num_envs=args.envs or (4 if args.env == "jax" else 1)),
         model=ModelConfig(variant=args.variant, arch=args.arch, diff=args.diff,
-                          symbol_order=args.symbol_order, shots=args.shots),
+                          symbol_order=args.symbol_order, shots=args.shots,
+                          engine=args.engine),
         agent=agent, seeds=args.seeds, seed=args.seed, total_frames=args.steps,
         chunk_steps=args.chunk, eval_every_frames=args.eval_every, eval_episodes=10,
         eval_max_steps=500, checkpoint_every_chunks=10, tensorboard=not args.no_tensorboard,

@@ -15,6 +15,7 @@ from pathlib import Path
 from experiments._cli import (
     Parser,
     add_agent_flags,
+    add_engine_flag,
     add_shots_flag,
     agent_from_args,
     guarded,
@@ -63,6 +64,7 @@ def parser() -> argparse.ArgumentParser:
                    help="env steps of the linear epsilon decay 1 -> 0.05 (default %(default)s)")
     p.add_argument("--output-scaling", action="store_true")
     add_shots_flag(p)
+    add_engine_flag(p)
     p.add_argument("--eval-every", type=positive, default=10_000)
     p.add_argument("--chunk", type=positive, default=1_000)
     p.add_argument("--out", type=Path, default=Path("runs/minatar"))
@@ -89,7 +91,8 @@ def main() -> int:
             env=EnvConfig(name=game, backend="jax", num_envs=args.envs),
             model=ModelConfig(variant=args.variant, arch=args.arch,
                               symbol_order=args.symbol_order,
-                              output_scaling=args.output_scaling, shots=args.shots),
+                              output_scaling=args.output_scaling, shots=args.shots,
+                              engine=args.engine),
             agent=dataclasses.replace(agent_from_args(MINATAR_AGENT, args, args.steps),
                                       buffer_size=args.buffer_size,
                                       epsilon_duration=args.epsilon_steps),

@@ -17,6 +17,7 @@ from qrl.models.hybrid import HybridQNetwork
 from qrl.models.variants import Variant, parse_variant
 from qrl.quantum import build_circuit, compile_circuit
 from qrl.quantum.circuit import Circuit
+from qrl.quantum.engines import METHODS
 from qrl.quantum.shots import check_shots, shot_readouts
 
 
@@ -35,6 +36,7 @@ class ModelConfig:
     shared_qcnn: bool = True          # one set of 15 exponents per QCNN layer
     precision: str = "complex64"      # "complex64" | "complex128"
     shots: int | None = None          # N-shot readouts and shift-rule gradients (None: exact)
+    engine: str = "auto"              # circuit simulator (quantum/engines.py METHODS)
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,7 +99,13 @@ def make_q_network(config: ModelConfig, obs_shape: Sequence[int], n_actions: int
     dtype = {"complex64": jnp.complex64, "complex128": jnp.complex128}.get(config.precision)
     if dtype is None:
         raise ConfigError(f"unknown precision {config.precision!r}; valid: complex64, complex128")
-    circuit_fn = (compile_circuit(circuit, config.diff, dtype) if shots is None
+    if config.engine not in METHODS:
+        raise ConfigError(f"unknown engine {config.engine!r}; valid: {', '.join(METHODS)}")
+    if config.engine == "host" and (config.diff != "adjoint" or shots is not None):
+        raise ConfigError("--engine host computes exact adjoint gradients: use it with "
+                          "--diff adjoint and without --shots")
+    circuit_fn = (compile_circuit(circuit, config.diff, dtype, method=config.engine)
+                  if shots is None
                   else shot_readouts(circuit, shots, dtype))
     kind = "vector" if len(obs_shape) == 1 else variant.encoder
     encoder = make_encoder(kind, config.arch, obs_shape, circuit.n_inputs)

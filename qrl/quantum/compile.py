@@ -27,19 +27,21 @@ def check_dtype(dtype) -> jnp.dtype:
 
 
 def compile_circuit(circuit: Circuit, diff: str = "adjoint", dtype=jnp.complex64,
-                    fuse: bool = True) -> Callable[[jnp.ndarray, jnp.ndarray], jnp.ndarray]:
+                    fuse: bool = True, method: str = "auto",
+                    ) -> Callable[[jnp.ndarray, jnp.ndarray], jnp.ndarray]:
     """A pure function of (inputs[B, n_inputs], weights[n_weights]) -> readouts[B, n_readouts].
 
     `diff` picks the gradient: "adjoint" (default), "parameter_shift" or "backprop" (jax.grad).
     The function comes jitted: called eagerly (a notebook, a check against Cirq) it runs as
     one compiled program, not op by op (a 4-qubit paper circuit on the loaded 2-core CPU:
     63 s op by op, 8 s jitted, compile included); inside a jitted program it is inlined.
+    `method` picks the simulator (engines.batched_readouts; "auto" by size).
     """
     if diff not in DIFF_METHODS:
         raise ValueError(f"unknown diff {diff!r}; valid: {', '.join(DIFF_METHODS)}")
     dtype = check_dtype(dtype)
     real = jnp.zeros((), dtype).real.dtype
-    batched = batched_readouts(circuit, diff, dtype, fuse)
+    batched = batched_readouts(circuit, diff, dtype, fuse, method)
 
     def run(inputs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:
         if inputs.ndim != 2 or inputs.shape[1] != circuit.n_inputs:

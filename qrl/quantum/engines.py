@@ -28,7 +28,7 @@ from qrl.quantum.simulate import (
     split_layer_angles,
 )
 
-METHODS = ("auto", "heisenberg", "blocks", "pairs")
+METHODS = ("auto", "heisenberg", "blocks", "pairs", "host")
 DEFAULT_BLOCK_QUBITS = 4
 BLOCKS_FROM_QUBITS = 8  # "auto": below this, per-op passes win (matrix building dominates)
 HEISENBERG_BELOW_QUBITS = 7  # "auto": below this, fold the trainable suffix into one U (measured
@@ -96,10 +96,21 @@ def batched_readouts(circuit: Circuit, diff: str, dtype, fuse: bool = True,
     "blocks" (blocked.py) merges ops into windows of up to `block_qubits` qubits on a real
     [2, 2^n] state; "pairs" applies each fused 4x4 op (simulate.py); "heisenberg"
     (heisenberg.py) folds the weight-only suffix into one 2^n x 2^n unitary per batch and
-    simulates only the encoding per sample; "auto" picks by size (`auto_method`).
+    simulates only the encoding per sample; "host" (host_engine.py, CPU, adjoint only) runs
+    the state work in compiled numba loops through a callback; "auto" picks by size
+    (`auto_method`; never "host" for now).
     Layers that read only weights build their matrices once per batch.
     """
     n_in = circuit.n_inputs
+    if method == "host":  # opt-in, CPU only (host_engine.py; not in "auto" yet, issue 15)
+        if diff != "adjoint":
+            raise ValueError("method 'host' computes the adjoint gradient only: use "
+                             "diff='adjoint', or another method for this diff")
+        if jax.default_backend() != "cpu":
+            raise ValueError(f"method 'host' runs on the CPU backend only (this one is "
+                             f"{jax.default_backend()!r}): use method='auto'")
+        from qrl.quantum.host_engine import host_readouts
+        return host_readouts(circuit, dtype, fuse)
     if diff == "parameter_shift":
         plan = make_plan(circuit, fuse)
         core = parameter_shift_readouts(plan, dtype)

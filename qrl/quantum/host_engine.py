@@ -1,0 +1,233 @@
+"""The "host" engine: small circuits simulated by compiled CPU loops (host_kernels.py).
+
+XLA's CPU code for a few-qubit circuit is a long tail of tiny kernels (issue 15: ~100 us
+per sample per gradient for a 32-amplitude state). Here JAX only gathers the angles and
+builds the 4x4 pair ops' matrices (fusion.py; layers with other gates than single-qubit
+ones and CNOTs, e.g. the QCNN), and the rest of the forward and the whole adjoint sweep
+run as two numba-compiled XLA FFI handlers (host_ffi.py) with the batch on the vector
+lanes: the layers of single-qubit gates and CNOTs become 2x2 ops (merged per qubit) and
+amplitude permutations (qubitwise.py), their matrices built on the host from cos/sin of
+the angles, and the backward pass returns d/d(angle) of those gates directly and the 4x4
+matrices' cotangents, which JAX's reverse mode carries on to the inputs and weights.
+
+CPU only. It holds, per sample, the final state for the backward pass (2 x 2^n reals) and
+the gates' cos/sin; the sweep holds two states per sample plus each op's matrices for the
+batch (flat in the state's depth: nothing per op is kept across the sweep but the
+matrices, which are O(ops x batch) like the inputs). The handlers compile on first use
+(numba, ~1.5 min per precision on a 2-core CPU) and load from numba's cache afterwards.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from qrl.quantum.circuit import Circuit
+from qrl.quantum.qubitwise import QubitwiseLayerOps, compile_layer
+from qrl.quantum.simulate import PairLayerOps, layer_angle, make_plan, readout_signs
+
+U2, U4, PERM = 0, 1, 2  # host_kernels' op kinds
+_PAULIS = np.stack([np.array([[0, 1], [1, 0]]), np.array([[0, -1j], [1j, 0]]),
+                    np.diag([1, -1])]).astype(complex)
+
+
+@dataclass(frozen=True, eq=False)
+class HostLayer:
+    """One layer: its matrix builder, which of its ops are matrices, and their size."""
+
+    ops: object            # QubitwiseLayerOps or PairLayerOps (a `matrices(angles)` builder)
+    k: int                 # 2 or 4
+    sample: bool           # reads inputs: one set of matrices per sample
+    matrix_ops: np.ndarray  # indices of the builder's ops that are matrices (not perms)
+
+
+@dataclass(frozen=True, eq=False)
+class HostPlan:
+    """A circuit as a static program of ops over two matrix tables and permutations."""
+
+    n_qubits: int
+    n_inputs: int
+    layers: tuple[HostLayer, ...]
+    plans: tuple  # the LayerPlan per layer (slots and scales, for layer_angle)
+    program: np.ndarray  # [n_ops, 4] (kind, qubit a, qubit b, table index)
+    perms: np.ndarray    # [P, 2^n]
+    signs: np.ndarray    # [2^n, R]
+    members: np.ndarray  # [N2, K] each 2x2 op's gates as rows of the angle table (-1 pads)
+    gate_a: np.ndarray   # [N2, K] angle multiplier of each member gate
+    gate_b: np.ndarray   # [N2, K] phase multiplier
+    gate_p: np.ndarray   # [N2, K] Pauli: 0, 1, 2 for X, Y, Z
+
+
+def make_host_plan(circuit: Circuit, dtype, fuse: bool = True) -> HostPlan:
+    """Compile the circuit into host ops: qubitwise 2x2 ops and permutations for layers of
+    single-qubit gates and CNOTs, fused 4x4 pair ops for the others."""
+    n = max(circuit.n_qubits, 2)
+    plan = make_plan(circuit, fuse)
+    layers, rows, perms, u_rows = [], [], [], []
+    counts = {U2: 0, U4: 0}
+    n_angles = 0
+    for layer, lp in zip(circuit.layers, plan.layers, strict=True):
+        ql = compile_layer(layer, n) if circuit.n_qubits >= 2 else None
+        if ql is not None:
+            ops, kind = QubitwiseLayerOps(ql, dtype), U2
+            kinds = [kind if kd == "u" else PERM for kd in ql.kinds]
+            pairs = [(q, 0) for q in ql.qubit]
+        else:
+            ops, kind = PairLayerOps(lp, dtype), U4
+            kinds = [kind] * lp.fused.n_ops
+            pairs = list(lp.fused.qubits)
+        perm_index = {}
+        for o, kd in enumerate(kinds):
+            if kd == PERM:
+                perm_index[o] = len(perms)
+                perms.append(ql.perms[o])
+        for _ in range(lp.slots.shape[0]):
+            u = 0
+            for o, kd in enumerate(kinds):
+                if kd == PERM:
+                    rows.append((PERM, 0, 0, perm_index[o]))
+                    continue
+                rows.append((kd, *pairs[o], counts[kd]))
+                counts[kd] += 1
+                if kd == U2:
+                    gates = [int(g) for g in ql.members[u] if g < len(ql.a)]
+                    u_rows.append([(n_angles + g, ql.a[g], ql.b[g],
+                                    int(np.argmax(np.abs(ql.pauli[g] - _PAULIS).sum((1, 2)) == 0)))
+                                   for g in gates])
+                    u += 1
+            if kind == U2:
+                n_angles += lp.slots.shape[1]
+        matrix_ops = np.asarray([o for o, kd in enumerate(kinds) if kd != PERM], np.int32)
+        layers.append(HostLayer(ops, 2 if kind == U2 else 4, lp.reads_inputs(circuit.n_inputs),
+                                matrix_ops))
+    program = np.asarray(rows, np.int64).reshape(-1, 4)
+    perm_arr = (np.stack(perms) if perms else np.zeros((0, 2**n))).astype(np.int64)
+    width = max([len(r) for r in u_rows], default=1)
+    members = np.full((len(u_rows), width), -1, np.int64)
+    ga, gb = np.zeros(members.shape), np.zeros(members.shape)
+    gp = np.zeros(members.shape, np.int64)
+    for t, r in enumerate(u_rows):
+        for j, (row, a, b, p) in enumerate(r):
+            members[t, j], ga[t, j], gb[t, j], gp[t, j] = row, a, b, p
+    return HostPlan(n, circuit.n_inputs, tuple(layers), plan.layers, program, perm_arr,
+                    readout_signs(n, circuit.readouts), members, ga, gb, gp)
+
+
+def _tables(hp: HostPlan, inputs: jnp.ndarray, weights: jnp.ndarray, dtype):
+    """The angle table of the 2x2 layers [A, B] (their matrices are built on the host) and
+    the 4x4 ops' matrices [N4, 4, 4, B], complex, both batch-minor. A layer that reads only
+    weights is computed once and broadcast over the batch (its cotangent is then summed
+    over the batch by the broadcast's VJP)."""
+    batch = inputs.shape[0]
+    real = jnp.zeros((), dtype).real.dtype
+    angles, mats = [], []
+    for hl, lp in zip(hp.layers, hp.plans, strict=True):
+        if hl.k == 2:
+            if hl.sample:
+                a = jax.vmap(lambda i, lp=lp: layer_angle(lp, hp.n_inputs, i, weights))(inputs)
+                angles.append(a.reshape(batch, -1).T)
+            else:
+                a = layer_angle(lp, hp.n_inputs, None, weights).reshape(-1)
+                angles.append(jnp.broadcast_to(a[:, None], (a.shape[0], batch)))
+            continue
+        build = lambda a, hl=hl: hl.ops.matrices(a)[hl.matrix_ops]  # noqa: E731
+        if hl.sample:
+            ang = jax.vmap(lambda i, lp=lp: layer_angle(lp, hp.n_inputs, i, weights))(inputs)
+            m = jax.vmap(jax.vmap(build))(ang).reshape(batch, -1, 4, 4)  # [B, R*O, 4, 4]
+            mats.append(jnp.moveaxis(m, 0, -1))
+        else:
+            m = jax.vmap(build)(layer_angle(lp, hp.n_inputs, None, weights)).reshape(-1, 4, 4)
+            mats.append(jnp.broadcast_to(m[..., None], (*m.shape, batch)))
+    theta = jnp.concatenate(angles, 0) if angles else jnp.zeros((0, batch), real)
+    t4 = jnp.concatenate(mats, 0) if mats else jnp.zeros((0, 4, 4, batch), dtype)
+    return theta.astype(real), t4
+
+
+def _row_multipliers(hp: HostPlan, which: int) -> np.ndarray:
+    """Per angle row: a / 2 (which=0) or b (which=1) of the gate reading it."""
+    n_rows = int(hp.members.max(initial=-1)) + 1
+    out = np.zeros(n_rows)
+    vals = hp.gate_a / 2 if which == 0 else hp.gate_b
+    ok = hp.members >= 0
+    out[hp.members[ok]] = vals[ok]
+    return out
+
+
+def static_operands(hp: HostPlan, real) -> tuple[np.ndarray, np.ndarray]:
+    """The plan as the handlers' two static operands (host_ffi's layout)."""
+    n2, kmax = hp.members.shape
+    ints = np.concatenate([
+        [hp.n_qubits, hp.program.shape[0], hp.perms.shape[0], n2, kmax],
+        hp.program.reshape(-1), hp.perms.reshape(-1), hp.members.reshape(-1),
+        hp.gate_p.reshape(-1)]).astype(np.int32)
+    reals = np.concatenate([hp.signs.reshape(-1), hp.gate_a.reshape(-1),
+                            hp.gate_b.reshape(-1)]).astype(real)
+    return ints, reals
+
+
+_REGISTERED: set[str] = set()
+
+
+def _target(kind: str, real) -> str:
+    """The FFI target's name, registered with XLA on first use."""
+    from qrl.quantum.host_ffi import handler
+
+    name, address = handler(kind, real)
+    if name not in _REGISTERED:
+        jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(address), platform="cpu")
+        _REGISTERED.add(name)
+    return name
+
+
+def host_readouts(circuit: Circuit, dtype, fuse: bool = True) -> Callable:
+    """(inputs[B, n_in], weights[n_w]) -> readouts[B, R], adjoint gradient on the host."""
+    hp = make_host_plan(circuit, dtype, fuse)
+    real = jnp.zeros((), dtype).real.dtype
+    ints, reals = static_operands(hp, real)
+    d, n_r = 2**hp.n_qubits, hp.signs.shape[1]
+    a_half, b_phase = (jnp.asarray(_row_multipliers(hp, i), real) for i in (0, 1))
+    phased = np.flatnonzero(_row_multipliers(hp, 1))
+    fwd_name, bwd_name = _target("forward", real), _target("backward", real)
+
+    def split(t4: jnp.ndarray) -> jnp.ndarray:
+        return jnp.stack([jnp.real(t4), jnp.imag(t4)]).astype(real)
+
+    @jax.custom_vjp
+    def readouts(theta, t4):
+        return _fwd(theta, t4)[0]
+
+    def _fwd(theta, t4):
+        half = theta * a_half[:, None]
+        if phased.size:  # power gates' global phases (XLA's CPU sin/cos: ~8 ns each)
+            phase = theta[phased] * b_phase[phased, None]
+            pc = jnp.ones_like(theta).at[phased].set(jnp.cos(phase))
+            ps = jnp.zeros_like(theta).at[phased].set(jnp.sin(phase))
+        else:
+            pc, ps = jnp.ones_like(theta), jnp.zeros_like(theta)
+        trig = jnp.stack([jnp.cos(half), jnp.sin(half), pc, ps])
+        t4r = split(t4)
+        batch = theta.shape[-1]
+        out, psi = jax.ffi.ffi_call(
+            fwd_name, (jax.ShapeDtypeStruct((batch, n_r), real),
+                       jax.ShapeDtypeStruct((2, d, batch), real)),
+            vmap_method="broadcast_all")(ints, reals, trig, t4r)
+        return out, (trig, t4r, psi)
+
+    def _bwd(res, ct):
+        trig, t4r, psi = res
+        dtheta, g4 = jax.ffi.ffi_call(
+            bwd_name, (jax.ShapeDtypeStruct(trig.shape[1:], real),
+                       jax.ShapeDtypeStruct(t4r.shape, real)),
+            vmap_method="broadcast_all")(ints, reals, trig, t4r, psi, ct.astype(real))
+        return dtheta, (2 * jax.lax.complex(g4[0], g4[1])).astype(dtype)
+
+    readouts.defvjp(_fwd, _bwd)
+
+    def run(inputs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:
+        return readouts(*_tables(hp, inputs, weights, dtype))
+
+    return run

@@ -1,0 +1,129 @@
+"""The opt-in "host" engine (numba loops through a callback) against Cirq and against the
+statevector engine with jax.grad: readouts and adjoint gradients, inputs and weights, one
+problem and seeds vmapped, both architectures and outputs."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from qrl.quantum import build_circuit
+from qrl.quantum.engines import batched_readouts
+
+from conftest import cirq_reference
+
+CASES = [("paper", 4, 4, "Q"), ("paper", 5, 2, "D"), ("released", 5, 4, "Q"),
+         ("released", 6, 4, "D"), ("paper", 7, 4, "Q")]
+
+
+def values(circuit, lead, seed):
+    rng = np.random.default_rng(seed)
+    return (jnp.asarray(rng.uniform(-np.pi, np.pi, (*lead, 3, circuit.n_inputs)), jnp.float32),
+            jnp.asarray(rng.uniform(0, 2 * np.pi, (*lead[:1], circuit.n_weights)), jnp.float32))
+
+
+@pytest.mark.parametrize("arch,n,actions,output", CASES)
+def test_readouts_match_cirq(arch, n, actions, output):
+    circuit = build_circuit(arch, n, actions, output)
+    inputs, weights = values(circuit, (), seed=n)
+    out = np.asarray(jax.jit(batched_readouts(circuit, "adjoint", jnp.complex64, True,
+                                              "host"))(inputs, weights))
+    for b in range(inputs.shape[0]):
+        _, ref = cirq_reference(circuit, np.asarray(inputs[b]), np.asarray(weights))
+        np.testing.assert_allclose(out[b], ref, atol=1e-4)
+
+
+@pytest.mark.parametrize("arch,n,actions,output", CASES[1:4])
+def test_gradients_match_backprop_under_vmap(arch, n, actions, output):
+    """Two seeds vmapped (the training loops' layout): the host adjoint's gradient of a
+    weighted sum of readouts equals jax.grad through the pairs engine, per seed."""
+    circuit = build_circuit(arch, n, actions, output)
+    inputs, weights = values(circuit, (2,), seed=n + 1)
+    ct = jnp.asarray(np.random.default_rng(2).normal(size=(2, 3, circuit.n_readouts)),
+                     jnp.float32)
+
+    def grads(method, diff):
+        f = batched_readouts(circuit, diff, jnp.complex64, True, method)
+        loss = lambda i, w, c: (f(i, w) * c).sum()  # noqa: E731
+        return jax.jit(jax.vmap(jax.grad(loss, argnums=(0, 1))))(inputs, weights, ct)
+
+    ref, got = grads("pairs", "backprop"), grads("host", "adjoint")
+    for r, g in zip(ref, got, strict=True):
+        np.testing.assert_allclose(np.asarray(g), np.asarray(r), atol=2e-4,
+                                   rtol=1e-4)
+    assert float(jnp.abs(ref[1]).max()) > 1e-2  # the check is not vacuous
+
+
+def test_host_refuses_other_diffs():
+    circuit = build_circuit("paper", 4, 4, "Q")
+    with pytest.raises(ValueError, match="adjoint gradient only"):
+        batched_readouts(circuit, "backprop", jnp.complex64, True, "host")
+
+
+@pytest.mark.slow  # the float64 handlers compile on first use (minutes on 2 cores)
+def test_complex128_matches_cirq_and_backprop():
+    with jax.enable_x64(True):
+        circuit = build_circuit("released", 5, 4, "D")
+        rng = np.random.default_rng(5)
+        inputs = jnp.asarray(rng.uniform(-np.pi, np.pi, (2, circuit.n_inputs)))
+        weights = jnp.asarray(rng.uniform(0, 2 * np.pi, circuit.n_weights))
+        host = batched_readouts(circuit, "adjoint", jnp.complex128, True, "host")
+        out = np.asarray(jax.jit(host)(inputs, weights))
+        for b in range(2):
+            _, ref = cirq_reference(circuit, np.asarray(inputs[b]), np.asarray(weights))
+            np.testing.assert_allclose(out[b], ref, atol=1e-9)
+        c = jnp.asarray(rng.normal(size=circuit.n_readouts))
+        pairs = batched_readouts(circuit, "backprop", jnp.complex128, True, "pairs")
+
+        def grads(f):
+            return jax.jit(jax.grad(lambda i, w: (f(i, w) @ c).sum(), argnums=(0, 1)))(
+                inputs, weights)
+
+        for r, g in zip(grads(pairs), grads(host), strict=True):
+            np.testing.assert_allclose(np.asarray(g), np.asarray(r), atol=1e-9)
+
+
+def test_engine_flag_reaches_the_config_and_refuses_shift_rule(tmp_path):
+    """`--engine host` is saved in the run's config; with --diff parameter_shift it stops
+    with one clear line and exit status 2, before training."""
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "experiments.cartpole", "--variant", "D5D", "--seeds", "1",
+           "--steps", "200", "--engine", "host", "--diff", "parameter_shift",
+           "--out", str(tmp_path / "x"), "--no-tensorboard"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2, res.stderr[-500:]
+    assert "--engine host computes exact adjoint gradients" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_power_gates_and_mixed_layers_match_backprop():
+    """Cirq power gates (global phase e^{i pi t / 2}) in the qubitwise layers, a layer mixing
+    inputs and weights, and a two-qubit gate: the host's own matrix builder and its
+    angle gradient against jax.grad through the pairs engine."""
+    from qrl.quantum.circuit import Block, Gate, LayerStack
+
+    stack = LayerStack(4)
+    enc = Block("enc", (Gate("x", (0,), 0), Gate("ry", (1,), 1), Gate("cnot", (0, 1)),
+                        Gate("y", (2,), 2, 0.5), Gate("rz", (3,), 3), Gate("cnot", (2, 3))), 4)
+    mix = Block("mix", (Gate("z", (1,), 0), Gate("rx", (2,), 1), Gate("cnot", (1, 2))), 2)
+    two = Block("two", (Gate("zz", (0, 3), 0), Gate("ry", (1,), 1)), 2)
+    stack.add("encoding", [(enc, "input")], repeats=2)
+    stack.add("mixed", [(mix, "input"), (two, "weight")])
+    stack.add("trainable", [(enc, "weight")])
+    circuit = stack.build(((0,), (1, 2), (3,)), "power-test")
+    rng = np.random.default_rng(7)
+    inputs = jnp.asarray(rng.uniform(-2, 2, (3, circuit.n_inputs)), jnp.float32)
+    weights = jnp.asarray(rng.uniform(-2, 2, circuit.n_weights), jnp.float32)
+    c = jnp.asarray(rng.normal(size=circuit.n_readouts), jnp.float32)
+
+    def run(method, diff):
+        f = batched_readouts(circuit, diff, jnp.complex64, True, method)
+        g = jax.jit(jax.grad(lambda i, w: (f(i, w) @ c).sum(), argnums=(0, 1)))
+        return jax.jit(f)(inputs, weights), g(inputs, weights)
+
+    (ref, ref_g), (got, got_g) = run("pairs", "backprop"), run("host", "adjoint")
+    np.testing.assert_allclose(np.asarray(got), np.asarray(ref), atol=1e-5)
+    for r, g in zip(ref_g, got_g, strict=True):
+        np.testing.assert_allclose(np.asarray(g), np.asarray(r), atol=1e-4)
