@@ -98,6 +98,8 @@ def main(argv: list[str] | None = None) -> None:
     for n in args.qubits:
         for diff in args.diff:
             for method in args.method:
+                if method == "host" and diff != "adjoint":
+                    continue  # the host engine has the adjoint gradient only
                 for k in (args.block_qubits if method == "blocks" else [DEFAULT_BLOCK_QUBITS]):
                     row = bench(n, diff, args.batch, args.actions, args.repeats, args.arch,
                                 not args.no_fuse, method, k)
