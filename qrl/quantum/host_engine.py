@@ -60,6 +60,7 @@ class HostPlan:
     gate_a: np.ndarray   # [N2, K] angle multiplier of each member gate
     gate_b: np.ndarray   # [N2, K] phase multiplier
     gate_p: np.ndarray   # [N2, K] Pauli: 0, 1, 2 for X, Y, Z
+    sample_rows: int     # angle rows [0, sample_rows) are per sample, the rest shared
 
 
 def make_host_plan(circuit: Circuit, dtype, fuse: bool = True) -> HostPlan:
@@ -69,7 +70,7 @@ def make_host_plan(circuit: Circuit, dtype, fuse: bool = True) -> HostPlan:
     plan = make_plan(circuit, fuse)
     layers, rows, perms, u_rows = [], [], [], []
     counts = {U2: 0, U4: 0}
-    n_angles = 0
+    n_rows = {True: 0, False: 0}  # angle rows of per-sample and of shared (weight) layers
     for layer, lp in zip(circuit.layers, plan.layers, strict=True):
         ql = compile_layer(layer, n) if circuit.n_qubits >= 2 else None
         if ql is not None:
@@ -95,12 +96,13 @@ def make_host_plan(circuit: Circuit, dtype, fuse: bool = True) -> HostPlan:
                 counts[kd] += 1
                 if kd == U2:
                     gates = [int(g) for g in ql.members[u] if g < len(ql.a)]
-                    u_rows.append([(n_angles + g, ql.a[g], ql.b[g],
+                    sample = lp.reads_inputs(circuit.n_inputs)
+                    u_rows.append([(sample, n_rows[sample] + g, ql.a[g], ql.b[g],
                                     int(np.argmax(np.abs(ql.pauli[g] - _PAULIS).sum((1, 2)) == 0)))
                                    for g in gates])
                     u += 1
             if kind == U2:
-                n_angles += lp.slots.shape[1]
+                n_rows[lp.reads_inputs(circuit.n_inputs)] += lp.slots.shape[1]
         matrix_ops = np.asarray([o for o, kd in enumerate(kinds) if kd != PERM], np.int32)
         layers.append(HostLayer(ops, 2 if kind == U2 else 4, lp.reads_inputs(circuit.n_inputs),
                                 matrix_ops))
@@ -111,28 +113,27 @@ def make_host_plan(circuit: Circuit, dtype, fuse: bool = True) -> HostPlan:
     ga, gb = np.zeros(members.shape), np.zeros(members.shape)
     gp = np.zeros(members.shape, np.int64)
     for t, r in enumerate(u_rows):
-        for j, (row, a, b, p) in enumerate(r):
+        for j, (sample, row, a, b, p) in enumerate(r):
+            row = row if sample else n_rows[True] + row  # shared rows after the others
             members[t, j], ga[t, j], gb[t, j], gp[t, j] = row, a, b, p
     return HostPlan(n, circuit.n_inputs, tuple(layers), plan.layers, program, perm_arr,
-                    readout_signs(n, circuit.readouts), members, ga, gb, gp)
+                    readout_signs(n, circuit.readouts), members, ga, gb, gp, n_rows[True])
 
 
 def _tables(hp: HostPlan, inputs: jnp.ndarray, weights: jnp.ndarray, dtype):
-    """The angle table of the 2x2 layers [A, B] (their matrices are built on the host) and
-    the 4x4 ops' matrices [N4, 4, 4, B], complex, both batch-minor. A layer that reads only
-    weights is computed once and broadcast over the batch (its cotangent is then summed
-    over the batch by the broadcast's VJP)."""
+    """The 2x2 layers' angles, per sample [As, B] and shared [Ah] (their matrices are built
+    on the host), and the 4x4 ops' matrices [N4, 4, 4, B], complex, batch-minor (a shared
+    layer's broadcast over the batch: its cotangent is summed by the broadcast's VJP)."""
     batch = inputs.shape[0]
     real = jnp.zeros((), dtype).real.dtype
-    angles, mats = [], []
+    sample, shared, mats = [], [], []
     for hl, lp in zip(hp.layers, hp.plans, strict=True):
         if hl.k == 2:
             if hl.sample:
                 a = jax.vmap(lambda i, lp=lp: layer_angle(lp, hp.n_inputs, i, weights))(inputs)
-                angles.append(a.reshape(batch, -1).T)
+                sample.append(a.reshape(batch, -1).T)
             else:
-                a = layer_angle(lp, hp.n_inputs, None, weights).reshape(-1)
-                angles.append(jnp.broadcast_to(a[:, None], (a.shape[0], batch)))
+                shared.append(layer_angle(lp, hp.n_inputs, None, weights).reshape(-1))
             continue
         build = lambda a, hl=hl: hl.ops.matrices(a)[hl.matrix_ops]  # noqa: E731
         if hl.sample:
@@ -142,9 +143,10 @@ def _tables(hp: HostPlan, inputs: jnp.ndarray, weights: jnp.ndarray, dtype):
         else:
             m = jax.vmap(build)(layer_angle(lp, hp.n_inputs, None, weights)).reshape(-1, 4, 4)
             mats.append(jnp.broadcast_to(m[..., None], (*m.shape, batch)))
-    theta = jnp.concatenate(angles, 0) if angles else jnp.zeros((0, batch), real)
+    theta_s = jnp.concatenate(sample, 0) if sample else jnp.zeros((0, batch), real)
+    theta_h = jnp.concatenate(shared, 0) if shared else jnp.zeros((0,), real)
     t4 = jnp.concatenate(mats, 0) if mats else jnp.zeros((0, 4, 4, batch), dtype)
-    return theta.astype(real), t4
+    return theta_s.astype(real), theta_h.astype(real), t4
 
 
 def _row_multipliers(hp: HostPlan, which: int) -> np.ndarray:
@@ -189,33 +191,39 @@ def host_readouts(circuit: Circuit, dtype, fuse: bool = True) -> Callable:
     real = jnp.zeros((), dtype).real.dtype
     ints, reals = static_operands(hp, real)
     d, n_r = 2**hp.n_qubits, hp.signs.shape[1]
-    a_half, b_phase = (jnp.asarray(_row_multipliers(hp, i), real) for i in (0, 1))
-    phased = np.flatnonzero(_row_multipliers(hp, 1))
+    a_half, b_phase = (_row_multipliers(hp, i) for i in (0, 1))
+    n_s = hp.sample_rows
+
+    def trig(theta: jnp.ndarray, rows: slice) -> jnp.ndarray:
+        """[4, rows, cols]: cos, sin of a theta / 2 and of b theta (power gates' phase)."""
+        a, b = a_half[rows], b_phase[rows]
+        half = theta * jnp.asarray(a, real)[:, None]
+        phased = np.flatnonzero(b)
+        pc, ps = jnp.ones_like(theta), jnp.zeros_like(theta)
+        if phased.size:  # XLA's CPU sin/cos cost ~8 ns each: only where there is a phase
+            phase = theta[phased] * jnp.asarray(b[phased], real)[:, None]
+            pc, ps = pc.at[phased].set(jnp.cos(phase)), ps.at[phased].set(jnp.sin(phase))
+        return jnp.stack([jnp.cos(half), jnp.sin(half), pc, ps])
     fwd_name, bwd_name = _target("forward", real), _target("backward", real)
 
     def split(t4: jnp.ndarray) -> jnp.ndarray:
         return jnp.stack([jnp.real(t4), jnp.imag(t4)]).astype(real)
 
     @jax.custom_vjp
-    def readouts(theta, t4):
-        return _fwd(theta, t4)[0]
+    def readouts(theta_s, theta_h, t4):
+        return _fwd(theta_s, theta_h, t4)[0]
 
-    def _fwd(theta, t4):
-        half = theta * a_half[:, None]
-        if phased.size:  # power gates' global phases (XLA's CPU sin/cos: ~8 ns each)
-            phase = theta[phased] * b_phase[phased, None]
-            pc = jnp.ones_like(theta).at[phased].set(jnp.cos(phase))
-            ps = jnp.zeros_like(theta).at[phased].set(jnp.sin(phase))
-        else:
-            pc, ps = jnp.ones_like(theta), jnp.zeros_like(theta)
-        trig = jnp.stack([jnp.cos(half), jnp.sin(half), pc, ps])
+    def _fwd(theta_s, theta_h, t4):
+        batch = theta_s.shape[-1]
+        shared = trig(theta_h[:, None], slice(n_s, None))  # once, then broadcast
+        trig_all = jnp.concatenate([trig(theta_s, slice(0, n_s)), jnp.broadcast_to(
+            shared, (*shared.shape[:2], batch))], axis=1)
         t4r = split(t4)
-        batch = theta.shape[-1]
         out, psi = jax.ffi.ffi_call(
             fwd_name, (jax.ShapeDtypeStruct((batch, n_r), real),
                        jax.ShapeDtypeStruct((2, d, batch), real)),
-            vmap_method="broadcast_all")(ints, reals, trig, t4r)
-        return out, (trig, t4r, psi)
+            vmap_method="broadcast_all")(ints, reals, trig_all, t4r)
+        return out, (trig_all, t4r, psi)
 
     def _bwd(res, ct):
         trig, t4r, psi = res
@@ -223,7 +231,8 @@ def host_readouts(circuit: Circuit, dtype, fuse: bool = True) -> Callable:
             bwd_name, (jax.ShapeDtypeStruct(trig.shape[1:], real),
                        jax.ShapeDtypeStruct(t4r.shape, real)),
             vmap_method="broadcast_all")(ints, reals, trig, t4r, psi, ct.astype(real))
-        return dtheta, (2 * jax.lax.complex(g4[0], g4[1])).astype(dtype)
+        return (dtheta[:n_s], dtheta[n_s:].sum(-1),
+                (2 * jax.lax.complex(g4[0], g4[1])).astype(dtype))
 
     readouts.defvjp(_fwd, _bwd)
 
