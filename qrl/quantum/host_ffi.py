@@ -202,6 +202,8 @@ def backward_frame(frame, like):
 
 
 _SIG = types.voidptr(types.voidptr)
+# One entry point per (target, dtype), spelled out: the dtype must be a compile-time
+# constant of the body, and numba caches only module-level functions.
 
 
 def forward_f32(frame):

@@ -328,7 +328,7 @@ def _gate_grad(dth, w0r, w0i, w1r, w1i, w2r, w2i, w3r, w3i,
             m0r, m0i, m1r, m1i, m2r, m2i, m3r, m3i = ck, -sk, 0.0, 0.0, 0.0, 0.0, ck, sk
             d0r, d0i, d1r, d1i, d2r, d2i, d3r, d3i = dc, -ds, 0.0, 0.0, 0.0, 0.0, dc, ds
         q_r, q_i = pc[k], ps[k]
-        acc = 0.0
+        acc = 0.0  # the four entries ab written out (numba cannot index mixed tuples)
         zr = (w0r[k] * p0r[k] - w0i[k] * p0i[k] + w1r[k] * p1r[k] - w1i[k] * p1i[k])
         zi = (w0r[k] * p0i[k] + w0i[k] * p0r[k] + w1r[k] * p1i[k] + w1i[k] * p1r[k])
         er, ei = d0r - b * m0i, d0i + b * m0r
