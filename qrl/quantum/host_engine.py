@@ -204,6 +204,7 @@ def host_readouts(circuit: Circuit, dtype, fuse: bool = True) -> Callable:
             phase = theta[phased] * jnp.asarray(b[phased], real)[:, None]
             pc, ps = pc.at[phased].set(jnp.cos(phase)), ps.at[phased].set(jnp.sin(phase))
         return jnp.stack([jnp.cos(half), jnp.sin(half), pc, ps])
+
     fwd_name, bwd_name = _target("forward", real), _target("backward", real)
 
     def split(t4: jnp.ndarray) -> jnp.ndarray:
@@ -226,11 +227,11 @@ def host_readouts(circuit: Circuit, dtype, fuse: bool = True) -> Callable:
         return out, (trig_all, t4r, psi)
 
     def _bwd(res, ct):
-        trig, t4r, psi = res
+        trig_all, t4r, psi = res
         dtheta, g4 = jax.ffi.ffi_call(
-            bwd_name, (jax.ShapeDtypeStruct(trig.shape[1:], real),
+            bwd_name, (jax.ShapeDtypeStruct(trig_all.shape[1:], real),
                        jax.ShapeDtypeStruct(t4r.shape, real)),
-            vmap_method="broadcast_all")(ints, reals, trig, t4r, psi, ct.astype(real))
+            vmap_method="broadcast_all")(ints, reals, trig_all, t4r, psi, ct.astype(real))
         return (dtheta[:n_s], dtheta[n_s:].sum(-1),
                 (2 * jax.lax.complex(g4[0], g4[1])).astype(dtype))
 
