@@ -27,12 +27,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from qrl.quantum.circuit import Circuit
-from qrl.quantum.qubitwise import QubitwiseLayerOps, compile_layer
+from qrl.quantum.qubitwise import _PAULI, QubitwiseLayerOps, compile_layer
 from qrl.quantum.simulate import PairLayerOps, layer_angle, make_plan, readout_signs
 
-U2, U4, PERM = 0, 1, 2  # host_kernels' op kinds
-_PAULIS = np.stack([np.array([[0, 1], [1, 0]]), np.array([[0, -1j], [1j, 0]]),
-                    np.diag([1, -1])]).astype(complex)
+U2, U4, PERM = 0, 1, 2  # host_kernels' op kinds (not imported: that module loads numba)
+_PAULIS = np.stack([_PAULI[k] for k in "xyz"]).astype(complex)  # host_kernels' ids 0, 1, 2
 
 
 @dataclass(frozen=True, eq=False)

@@ -131,7 +131,7 @@ def _lead_count(frame, i):
 
 
 @_jit
-def _inputs(frame, like, n2):
+def _inputs(frame, like):
     """trig [4, A, N] and t4 re/im [N4, 4, 4, N] with the vmapped axes folded (N = L x B)."""
     trig, dt = _buffer(frame, False, 2, like)
     t4, d4 = _buffer(frame, False, 3, like)
@@ -157,7 +157,7 @@ def _u2_tables(members, gb, paulis, trig, like):
 def forward_frame(frame, like):
     """The forward target's body (see the module docstring)."""
     n, program, perms, members, paulis, signs, ga, gb = _plan(frame, like)
-    trig, t4, n_lead, n_b = _inputs(frame, like, members.shape[0])
+    trig, t4, n_lead, n_b = _inputs(frame, like)
     d, n_r, n_s = 1 << n, signs.shape[1], n_lead * n_b
     t2r, t2i = _u2_tables(members, gb, paulis, trig, like)
     psi = np.empty((2, d, n_s), like.dtype)
@@ -177,7 +177,7 @@ def forward_frame(frame, like):
 def backward_frame(frame, like):
     """The backward target's body (see the module docstring)."""
     n, program, perms, members, paulis, signs, ga, gb = _plan(frame, like)
-    trig, t4, n_lead, n_b = _inputs(frame, like, members.shape[0])
+    trig, t4, n_lead, n_b = _inputs(frame, like)
     d, n_r, n_s = 1 << n, signs.shape[1], n_lead * n_b
     psi_in, _ = _buffer(frame, False, 4, like)
     psi = _fold(psi_in, n_lead, 2 * d, n_b).reshape(2, d, n_s)
