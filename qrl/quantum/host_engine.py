@@ -29,6 +29,7 @@ import numpy as np
 from qrl.quantum.circuit import Circuit
 from qrl.quantum.qubitwise import _PAULI, QubitwiseLayerOps, compile_layer
 from qrl.quantum.simulate import PairLayerOps, layer_angle, make_plan, readout_signs
+from qrl.quantum.unitary import op_matrices
 
 U2, U4, PERM = 0, 1, 2  # host_kernels' op kinds (not imported: that module loads numba)
 _PAULIS = np.stack([_PAULI[k] for k in "xyz"]).astype(complex)  # host_kernels' ids 0, 1, 2
@@ -134,7 +135,9 @@ def _tables(hp: HostPlan, inputs: jnp.ndarray, weights: jnp.ndarray, dtype):
             else:
                 shared.append(layer_angle(lp, hp.n_inputs, None, weights).reshape(-1))
             continue
-        build = lambda a, hl=hl: hl.ops.matrices(a)[hl.matrix_ops]  # noqa: E731
+        # elementwise 4x4 products (unitary.op_matrices): XLA:CPU's batched dots of 4x4
+        # matrices cost ~145 of a CartPole forward's ~300 us outside the handler
+        build = lambda a, lp=lp, hl=hl: op_matrices(lp.fused, a, dtype)[hl.matrix_ops]  # noqa: E731
         if hl.sample:
             ang = jax.vmap(lambda i, lp=lp: layer_angle(lp, hp.n_inputs, i, weights))(inputs)
             m = jax.vmap(jax.vmap(build))(ang).reshape(batch, -1, 4, 4)  # [B, R*O, 4, 4]
@@ -158,13 +161,21 @@ def _row_multipliers(hp: HostPlan, which: int) -> np.ndarray:
     return out
 
 
+def shared_ops(hp: HostPlan) -> np.ndarray:
+    """[N2] 1 where a 2x2 op reads only shared (weight) angle rows: its matrix is the same
+    for every sample of a problem, so the handlers build it, and take its angle
+    gradients, once per problem."""
+    return np.asarray([bool((r[r >= 0] >= hp.sample_rows).all()) for r in hp.members],
+                      np.int64).reshape(-1)
+
+
 def static_operands(hp: HostPlan, real) -> tuple[np.ndarray, np.ndarray]:
     """The plan as the handlers' two static operands (host_ffi's layout)."""
     n2, kmax = hp.members.shape
     ints = np.concatenate([
         [hp.n_qubits, hp.program.shape[0], hp.perms.shape[0], n2, kmax],
         hp.program.reshape(-1), hp.perms.reshape(-1), hp.members.reshape(-1),
-        hp.gate_p.reshape(-1)]).astype(np.int32)
+        hp.gate_p.reshape(-1), shared_ops(hp)]).astype(np.int32)
     reals = np.concatenate([hp.signs.reshape(-1), hp.gate_a.reshape(-1),
                             hp.gate_b.reshape(-1)]).astype(real)
     return ints, reals

@@ -9,9 +9,9 @@ folds those axes into the samples axis (one long row per amplitude, as the loops
 and unfolds the results. The plan's static arrays travel as operands, so one handler
 serves every circuit; one handler per real dtype (float32, float64).
 
-Forward target, args: ints [5 + 4 n_ops + P 2^n + 2 N2 K] (n, n_ops, P, N2, K, program,
-perms, members, Paulis), reals [R 2^n + 2 N2 K] (signs, gate a, gate b), trig
-[..., 4, A, B], t4 [..., 2, N4, 4, 4, B]; results: readouts [..., B, R], psi
+Forward target, args: ints [5 + 4 n_ops + P 2^n + 2 N2 K + N2] (n, n_ops, P, N2, K,
+program, perms, members, Paulis, shared-op flags), reals [R 2^n + 2 N2 K] (signs, gate a,
+gate b), trig [..., 4, A, B], t4 [..., 2, N4, 4, 4, B]; results: readouts [..., B, R], psi
 [..., 2, 2^n, B]. Backward target, args: the same four, psi, ct [..., B, R]; results:
 dtheta [..., A, B], g4 [..., 2, N4, 4, 4, B] (re/im of each 4x4 matrix's cotangent,
 sum over the op's other qubits of conj(lambda) psi^T; the caller doubles it for JAX).
@@ -115,12 +115,14 @@ def _plan(frame, like):
     members = ints[o:o + n2 * kmax].astype(np.int64).reshape(n2, kmax)
     o += n2 * kmax
     paulis = ints[o:o + n2 * kmax].astype(np.int64).reshape(n2, kmax)
+    o += n2 * kmax
+    shared = ints[o:o + n2].astype(np.int64)
     n_r = (reals.shape[0] // _lead_count(frame, 1) - 2 * n2 * kmax) // d
     signs = reals[:n_r * d].copy().reshape(d, n_r)
     ga = reals[n_r * d:n_r * d + n2 * kmax].astype(np.float64).reshape(n2, kmax)
     gb = reals[n_r * d + n2 * kmax:n_r * d + 2 * n2 * kmax].astype(np.float64).reshape(n2,
                                                                                        kmax)
-    return n, program, perms, members, paulis, signs, ga, gb
+    return n, program, perms, members, paulis, shared, signs, ga, gb
 
 
 @_jit
@@ -145,21 +147,95 @@ def _inputs(frame, like):
 
 
 @_jit
-def _u2_tables(members, gb, paulis, trig, like):
-    n_s = trig.shape[2]
-    t2r = np.empty((members.shape[0], 2, 2, n_s), like.dtype)
+def _op_split(shared):
+    """The indices of the per-sample 2x2 ops and of the shared ones."""
+    n_h = 0
+    for t in range(shared.shape[0]):
+        if shared[t]:
+            n_h += 1
+    per = np.empty(shared.shape[0] - n_h, np.int64)
+    sh = np.empty(n_h, np.int64)
+    i = j = 0
+    for t in range(shared.shape[0]):
+        if shared[t]:
+            sh[j] = t
+            j += 1
+        else:
+            per[i] = t
+            i += 1
+    return per, sh
+
+
+@_jit
+def _firsts(trig, n_lead, n_b):
+    """trig [4, A, L x B] -> [4, A, L]: each problem's first sample (a shared row is the
+    same for all of a problem's samples)."""
+    out = np.empty((4, trig.shape[1], n_lead), trig.dtype)
+    for i in range(4):
+        for r in range(trig.shape[1]):
+            for ell in range(n_lead):
+                out[i, r, ell] = trig[i, r, ell * n_b]
+    return out
+
+
+@_jit
+def _u2_tables(members, gb, paulis, shared, trig, n_lead, n_b, like):
+    """Every 2x2 op's matrices [N2, 2, 2, N] (re, im); a shared op's built once per problem
+    and copied to its samples. Also the split of the ops and the problems' trig [4, A, L]."""
+    n2, n_s = members.shape[0], trig.shape[2]
+    per, sh = _op_split(shared)
+    t2r = np.empty((n2, 2, 2, n_s), like.dtype)
     t2i = np.empty_like(t2r)
-    hk.build_u2(members, gb, paulis, trig, t2r, t2i)
-    return t2r, t2i
+    hk.build_u2(members, gb, paulis, trig, t2r, t2i, per)
+    trig_l = _firsts(trig, n_lead, n_b)
+    hr = np.empty((n2, 2, 2, n_lead), like.dtype)
+    hi = np.empty_like(hr)
+    hk.build_u2(members, gb, paulis, trig_l, hr, hi, sh)
+    for t in sh:
+        for r in range(2):
+            for c in range(2):
+                for ell in range(n_lead):
+                    vr, vi = hr[t, r, c, ell], hi[t, r, c, ell]
+                    for b in range(ell * n_b, (ell + 1) * n_b):
+                        t2r[t, r, c, b] = vr
+                        t2i[t, r, c, b] = vi
+    return t2r, t2i, per, sh, trig_l
+
+
+@_jit
+def _angle_grads(members, ga, gb, paulis, trig, trig_l, per, sh, g2r, g2i, n_lead, n_b):
+    """d/d(angle rows) [A, N]: per-sample ops per sample; a shared op's cotangent summed
+    over each problem's samples first, its gradient put on the problem's first sample
+    (the caller sums the samples)."""
+    n2, n_s = members.shape[0], trig.shape[2]
+    dtheta = np.zeros((trig.shape[1], n_s), g2r.dtype)
+    hk.grad_u2(members, ga, gb, paulis, trig, g2r, g2i, dtheta, per)
+    hr = np.zeros((n2, 2, 2, n_lead), g2r.dtype)
+    hi = np.zeros_like(hr)
+    for t in sh:
+        for r in range(2):
+            for c in range(2):
+                for ell in range(n_lead):
+                    sr, si = 0.0, 0.0
+                    for b in range(ell * n_b, (ell + 1) * n_b):
+                        sr += g2r[t, r, c, b]
+                        si += g2i[t, r, c, b]
+                    hr[t, r, c, ell], hi[t, r, c, ell] = sr, si
+    dth_l = np.zeros((trig.shape[1], n_lead), g2r.dtype)
+    hk.grad_u2(members, ga, gb, paulis, trig_l, hr, hi, dth_l, sh)
+    for r in range(dth_l.shape[0]):
+        for ell in range(n_lead):
+            dtheta[r, ell * n_b] += dth_l[r, ell]
+    return dtheta
 
 
 @_jit
 def forward_frame(frame, like):
     """The forward target's body (see the module docstring)."""
-    n, program, perms, members, paulis, signs, ga, gb = _plan(frame, like)
+    n, program, perms, members, paulis, shared, signs, ga, gb = _plan(frame, like)
     trig, t4, n_lead, n_b = _inputs(frame, like)
     d, n_r, n_s = 1 << n, signs.shape[1], n_lead * n_b
-    t2r, t2i = _u2_tables(members, gb, paulis, trig, like)
+    t2r, t2i, _, _, _ = _u2_tables(members, gb, paulis, shared, trig, n_lead, n_b, like)
     psi = np.empty((2, d, n_s), like.dtype)
     out = np.empty((n_r, n_s), like.dtype)
     hk.forward(program, n, perms, t2r, t2i, t4[0], t4[1], signs, psi[0], psi[1], out)
@@ -176,7 +252,7 @@ def forward_frame(frame, like):
 @_jit
 def backward_frame(frame, like):
     """The backward target's body (see the module docstring)."""
-    n, program, perms, members, paulis, signs, ga, gb = _plan(frame, like)
+    n, program, perms, members, paulis, shared, signs, ga, gb = _plan(frame, like)
     trig, t4, n_lead, n_b = _inputs(frame, like)
     d, n_r, n_s = 1 << n, signs.shape[1], n_lead * n_b
     psi_in, _ = _buffer(frame, False, 4, like)
@@ -188,13 +264,14 @@ def backward_frame(frame, like):
         for b in range(n_b):
             for k in range(n_r):
                 ct[k, ell * n_b + b] = c[ell, b, k]
-    t2r, t2i = _u2_tables(members, gb, paulis, trig, like)
+    t2r, t2i, per, sh, trig_l = _u2_tables(members, gb, paulis, shared, trig, n_lead, n_b,
+                                           like)
     g2r, g2i = np.zeros_like(t2r), np.zeros_like(t2i)
     g4 = np.zeros_like(t4)
     hk.backward(program, n, perms, t2r, t2i, t4[0], t4[1], signs, psi[0], psi[1], ct,
                 g2r, g2i, g4[0], g4[1])
-    dtheta = np.zeros((trig.shape[1], n_s), like.dtype)
-    hk.grad_u2(members, ga, gb, paulis, trig, g2r, g2i, dtheta)
+    dtheta = _angle_grads(members, ga, gb, paulis, trig, trig_l, per, sh, g2r, g2i, n_lead,
+                          n_b)
     out0, _ = _buffer(frame, True, 0, like)
     _unfold(dtheta, n_lead, trig.shape[1], n_b, out0)
     out1, _ = _buffer(frame, True, 1, like)

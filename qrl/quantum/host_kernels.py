@@ -289,12 +289,12 @@ def _gate_left(ar, ai, br, bi, cr, ci, dr, di, p, b, c, s, pc, ps, transpose):
 
 
 @_jit
-def build_u2(members, gb, gp, trig, t2r, t2i):
-    """Each 2x2 op's matrix per sample, the product of its member gates (member 0 first):
-    members [N2, K] (rows of the angle table, -1 pads), gb [N2, K] the gates' phase
-    multipliers, gp [N2, K] their Pauli (0, 1, 2); trig [4, A, N] = cos, sin of (a th / 2)
-    and cos, sin of (b th) per angle row; into t2r, t2i [N2, 2, 2, N]."""
-    for t in range(members.shape[0]):
+def build_u2(members, gb, gp, trig, t2r, t2i, ops):
+    """The matrix per sample of each 2x2 op t in `ops`, the product of its member gates
+    (member 0 first): members [N2, K] (rows of the angle table, -1 pads), gb [N2, K] the
+    gates' phase multipliers, gp [N2, K] their Pauli (0, 1, 2); trig [4, A, N] = cos, sin
+    of (a th / 2) and cos, sin of (b th) per angle row; into t2r, t2i [N2, 2, 2, N]."""
+    for t in ops:
         ur, ui = t2r[t], t2i[t]
         ur[:] = 0.0
         ui[:] = 0.0
@@ -349,15 +349,15 @@ def _gate_grad(dth, w0r, w0i, w1r, w1i, w2r, w2i, w3r, w3i,
 
 
 @_jit
-def grad_u2(members, ga, gb, gp, trig, g2r, g2i, dtheta):
-    """d(loss)/d(theta) [A, N] (trig as in build_u2) from the 2x2 ops' cotangents
-    G [N2, 2, 2, N] (the sweep's sum of conj(lambda) psi^T). For member j of U = G_K ... G_1
-    with S the gates after it and P those before: 2 Re sum (S^T G P^T) * G_j' (JAX's
-    unconjugated cotangent pairing); W = S^T G runs from G down the members."""
+def grad_u2(members, ga, gb, gp, trig, g2r, g2i, dtheta, ops):
+    """d(loss)/d(theta) [A, N] added from the cotangents G [N2, 2, 2, N] of the 2x2 ops in
+    `ops` (the sweep's sum of conj(lambda) psi^T; trig as in build_u2). For member j of
+    U = G_K ... G_1 with S the gates after it and P those before: 2 Re sum (S^T G P^T) * G_j'
+    (JAX's unconjugated cotangent pairing); W = S^T G runs from G down the members."""
     kmax, n_s = members.shape[1], trig.shape[2]
     pre = np.empty((kmax, 2, 2, 2, n_s), g2r.dtype)  # [j, re/im, 2, 2, N]: P_j
     w = np.empty((2, 2, 2, n_s), g2r.dtype)
-    for t in range(members.shape[0]):
+    for t in ops:
         m = 0
         for j in range(kmax):
             row = members[t, j]
