@@ -91,6 +91,14 @@ def add_engine_flag(p: argparse.ArgumentParser) -> None:
                         "blocks, pairs, or host (CPU: compiled numba loops; adjoint only)")
 
 
+def add_conv_flag(p: argparse.ArgumentParser) -> None:
+    """`--conv`: how conv layers compute (qrl/models/patch_conv.py)."""
+    p.add_argument("--conv", default="xla", choices=("xla", "patches"),
+                   help="conv layers: xla (default: XLA's convolution) or patches (the same "
+                        "layer as one matrix product over image patches; much faster on a CPU "
+                        "when seeds are vmapped, as in MinAtar runs)")
+
+
 def agent_from_args(defaults, args: argparse.Namespace, total_frames: int):
     """`defaults` with the flags of `add_agent_flags` applied (a run of `total_frames`)."""
     import dataclasses

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from experiments._cli import (
     Parser,
+    add_conv_flag,
     add_engine_flag,
     add_shots_flag,
     guarded,
@@ -75,6 +76,7 @@ def parser() -> argparse.ArgumentParser:
                    choices=DIFF_METHODS)
     add_shots_flag(p)
     add_engine_flag(p)
+    add_conv_flag(p)
     p.add_argument("--symbol-order", default="circuit", choices=SYMBOL_ORDERS)
     p.add_argument("--qubits", type=positive, help="override the variant's qubit count")
     p.add_argument("--reupload", action="store_true", help="data re-uploading")
@@ -104,7 +106,8 @@ def model_config(args: argparse.Namespace) -> ModelConfig:
     return ModelConfig(variant=args.variant, arch=args.arch, qubits=args.qubits,
                        diff=args.diff, symbol_order=args.symbol_order, reupload=args.reupload,
                        identity_init=args.identity_init, output_scaling=args.output_scaling,
-                       shots=args.shots, engine=args.engine)
+                       shots=args.shots, engine=args.engine,
+                       conv=args.conv)
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:

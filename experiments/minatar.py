@@ -15,6 +15,7 @@ from pathlib import Path
 from experiments._cli import (
     Parser,
     add_agent_flags,
+    add_conv_flag,
     add_engine_flag,
     add_shots_flag,
     agent_from_args,
@@ -65,6 +66,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--output-scaling", action="store_true")
     add_shots_flag(p)
     add_engine_flag(p)
+    add_conv_flag(p)
     p.add_argument("--eval-every", type=positive, default=10_000)
     p.add_argument("--chunk", type=positive, default=1_000)
     p.add_argument("--out", type=Path, default=Path("runs/minatar"))
@@ -92,7 +94,7 @@ def main() -> int:
             model=ModelConfig(variant=args.variant, arch=args.arch,
                               symbol_order=args.symbol_order,
                               output_scaling=args.output_scaling, shots=args.shots,
-                              engine=args.engine),
+                              engine=args.engine, conv=args.conv),
             agent=dataclasses.replace(agent_from_args(MINATAR_AGENT, args, args.steps),
                                       buffer_size=args.buffer_size,
                                       epsilon_duration=args.epsilon_steps),

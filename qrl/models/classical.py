@@ -43,8 +43,10 @@ def param_count(params: Any) -> int:
     return sum(math.prod(leaf.shape) for leaf in jax.tree_util.tree_leaves(params))
 
 
-def make_classical(name: str, obs_shape: Sequence[int], n_actions: int) -> nn.Module:
-    """Build the classical Q-network `name` (one of NETWORKS) for obs_shape and n_actions."""
+def make_classical(name: str, obs_shape: Sequence[int], n_actions: int,
+                   conv: str = "xla") -> nn.Module:
+    """Build the classical Q-network `name` (one of NETWORKS) for obs_shape and n_actions;
+    `conv` picks the conv layers' implementation (patch_conv.CONV_IMPLS)."""
     if name not in NETWORKS:
         raise ValueError(f"unknown classical network {name!r}; choose one of {', '.join(NETWORKS)}")
     if isinstance(n_actions, bool) or not isinstance(n_actions, int) or n_actions < 1:
@@ -67,4 +69,4 @@ def make_classical(name: str, obs_shape: Sequence[int], n_actions: int) -> nn.Mo
             f"network {name!r} needs frames of at least {need}x{need}, got {shape}; "
             "use 'minatar' or 'minatar-small' for small frames"
         )
-    return ConvEncoder(n_outputs=n_actions, convs=convs, hidden=hidden)
+    return ConvEncoder(n_outputs=n_actions, convs=convs, hidden=hidden, conv=conv)

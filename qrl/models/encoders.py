@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 
 from qrl.models.initializers import glorot_uniform
+from qrl.models.patch_conv import PatchConv
 from qrl.models.preprocess import frame_shape, is_small_frame, scale_frames
 
 ConvSpec = tuple[int, int, int]  # (features, kernel, stride); square kernel and stride
@@ -146,6 +147,7 @@ class ConvEncoder(nn.Module):
     convs: tuple[ConvSpec, ...] = ((32, 8, 6), (64, 4, 4), (64, 3, 2))
     hidden: tuple[int, ...] = ()
     kernel_init: Init = _DEFAULT_INIT
+    conv: str = "xla"  # "xla" (nn.Conv) or "patches" (PatchConv: the same layer as a dot)
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
@@ -158,14 +160,12 @@ class ConvEncoder(nn.Module):
                 f"ConvEncoder convs {self.convs} need frames of at least {need}x{need}, "
                 f"got {x.shape[-3]}x{x.shape[-2]}; use the small-frame layers"
             )
-        for features, kernel, stride in self.convs:
-            conv = nn.Conv(
-                features,
-                (kernel, kernel),
-                strides=(stride, stride),
-                padding="VALID",
-                kernel_init=self.kernel_init,
-            )
+        for i, (features, kernel, stride) in enumerate(self.convs):
+            if self.conv == "patches":
+                conv = PatchConv(features, kernel, stride, self.kernel_init, name=f"Conv_{i}")
+            else:
+                conv = nn.Conv(features, (kernel, kernel), strides=(stride, stride),
+                               padding="VALID", kernel_init=self.kernel_init, name=f"Conv_{i}")
             x = nn.relu(conv(x))
         x = x.reshape(x.shape[:-3] + (-1,))
         return _dense_layers(self.hidden, self.n_outputs, self.kernel_init, x)
@@ -194,8 +194,10 @@ def _recipe(kind: str, arch: str, small: bool) -> tuple[type[nn.Module], dict[st
     return ConvEncoder, {"convs": ((8, 8, 4), (16, 4, 2), (16, 3, 2)), "hidden": (32,)}
 
 
-def make_encoder(kind: str, arch: str, obs_shape: Sequence[int], n_outputs: int) -> nn.Module:
-    """Build the encoder of `kind` ("dense"|"conv"|"vector") and `arch` ("paper"|"released")."""
+def make_encoder(kind: str, arch: str, obs_shape: Sequence[int], n_outputs: int,
+                 conv: str = "xla") -> nn.Module:
+    """Build the encoder of `kind` ("dense"|"conv"|"vector") and `arch` ("paper"|"released");
+    `conv` picks a conv encoder's layer implementation (patch_conv.CONV_IMPLS)."""
     if kind not in KINDS:
         raise ValueError(f"unknown encoder kind {kind!r}; choose one of {', '.join(KINDS)}")
     if arch not in ARCHS:
@@ -220,4 +222,6 @@ def make_encoder(kind: str, arch: str, obs_shape: Sequence[int], n_outputs: int)
         raise ValueError(
             f"the {arch} conv encoder needs frames of at least {need}x{need}, got {shape}"
         )
+    if cls is ConvEncoder:
+        fields = {**fields, "conv": conv}
     return cls(n_outputs=n_outputs, **fields)

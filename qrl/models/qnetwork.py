@@ -14,6 +14,7 @@ from qrl.errors import ConfigError
 from qrl.models.classical import make_classical, param_count
 from qrl.models.encoders import make_encoder
 from qrl.models.hybrid import HybridQNetwork
+from qrl.models.patch_conv import CONV_IMPLS
 from qrl.models.variants import Variant, parse_variant
 from qrl.quantum import build_circuit, compile_circuit
 from qrl.quantum.circuit import Circuit
@@ -37,6 +38,7 @@ class ModelConfig:
     precision: str = "complex64"      # "complex64" | "complex128"
     shots: int | None = None          # N-shot readouts and shift-rule gradients (None: exact)
     engine: str = "auto"              # circuit simulator (quantum/engines.py METHODS)
+    conv: str = "xla"                 # conv layers: xla (nn.Conv) | patches (patch_conv.py)
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,8 +87,10 @@ def make_q_network(config: ModelConfig, obs_shape: Sequence[int], n_actions: int
     shots = check_shots(config.shots)
     if shots is not None and not variant.hybrid:
         raise ConfigError(f"--shots samples circuit readouts; {variant.name} has no circuit")
+    if config.conv not in CONV_IMPLS:
+        raise ConfigError(f"unknown conv {config.conv!r}; valid: {', '.join(CONV_IMPLS)}")
     if not variant.hybrid:
-        module = make_classical(variant.name, obs_shape, n_actions)
+        module = make_classical(variant.name, obs_shape, n_actions, config.conv)
         return QNetwork(module, variant, n_actions, n_actions, None)
     if config.output_scaling and variant.output == "D":
         raise ConfigError(f"--output-scaling scales <Z> readouts of Q-output variants; "
@@ -108,7 +112,7 @@ def make_q_network(config: ModelConfig, obs_shape: Sequence[int], n_actions: int
                   if shots is None
                   else shot_readouts(circuit, shots, dtype))
     kind = "vector" if len(obs_shape) == 1 else variant.encoder
-    encoder = make_encoder(kind, config.arch, obs_shape, circuit.n_inputs)
+    encoder = make_encoder(kind, config.arch, obs_shape, circuit.n_inputs, config.conv)
     q_values = n_actions if variant.output == "D" else circuit.n_readouts
     module = HybridQNetwork(encoder, circuit, circuit_fn, q_values, len(obs_shape),
                             variant.output, config.identity_init, config.output_scaling,
