@@ -93,7 +93,9 @@ def add_engine_flag(p: argparse.ArgumentParser) -> None:
 
 def add_conv_flag(p: argparse.ArgumentParser) -> None:
     """`--conv`: how conv layers compute (qrl/models/patch_conv.py)."""
-    p.add_argument("--conv", default="xla", choices=("xla", "patches"),
+    from qrl.models.patch_conv import CONV_IMPLS
+
+    p.add_argument("--conv", default="xla", choices=CONV_IMPLS,
                    help="conv layers: xla (default: XLA's convolution) or patches (the same "
                         "layer as one matrix product over image patches; much faster on a CPU "
                         "when seeds are vmapped, as in MinAtar runs)")

@@ -34,15 +34,15 @@ def test_patch_conv_is_flax_conv(shape, features, kernel, stride):
         np.testing.assert_allclose(a, b, atol=1e-4, rtol=1e-4)
 
 
-@pytest.mark.parametrize("build", [
-    lambda conv: make_classical("minatar", (10, 10, 4), 3, conv),
-    lambda conv: make_encoder("conv", "paper", (10, 10, 4), 72, conv),
-    lambda conv: make_encoder("conv", "paper", (84, 84, 4), 72, conv)])
-def test_conv_networks_agree_across_impls_under_seed_vmap(build):
+@pytest.mark.parametrize("build,frame", [
+    (lambda conv: make_classical("minatar", (10, 10, 4), 3, conv), (10, 10, 4)),
+    (lambda conv: make_encoder("conv", "paper", (10, 10, 4), 72, conv), (10, 10, 4)),
+    (lambda conv: make_encoder("conv", "paper", (84, 84, 4), 72, conv), (84, 84, 4))])
+def test_conv_networks_agree_across_impls_under_seed_vmap(build, frame):
     """Identical parameter trees and initial values; outputs and gradients agree when two
     seeds' networks are vmapped (the MinAtar loop's layout, where PatchConv pays)."""
     xla, patches = build("xla"), build("patches")
-    obs = jax.random.uniform(jax.random.PRNGKey(3), (2, 5, *_frame(xla)))
+    obs = jax.random.uniform(jax.random.PRNGKey(3), (2, 5, *frame))
     keys = jax.random.split(jax.random.PRNGKey(4), 2)
     p_x = jax.vmap(lambda k: xla.init(k, obs[0, :1]))(keys)
     p_p = jax.vmap(lambda k: patches.init(k, obs[0, :1]))(keys)
@@ -57,7 +57,3 @@ def test_conv_networks_agree_across_impls_under_seed_vmap(build):
     for a, b in zip(jax.tree.leaves(g_p), jax.tree.leaves(g_x), strict=True):
         np.testing.assert_allclose(a, b, rtol=2e-3, atol=1e-4)
 
-
-def _frame(net) -> tuple[int, int, int]:
-    side = 84 if net.convs[0][1] == 8 else 10
-    return (side, side, 4)

@@ -27,8 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from qrl.quantum.circuit import Circuit
-from qrl.quantum.qubitwise import _PAULI, QubitwiseLayerOps, compile_layer
-from qrl.quantum.simulate import PairLayerOps, layer_angle, make_plan, readout_signs
+from qrl.quantum.qubitwise import _PAULI, compile_layer
+from qrl.quantum.simulate import layer_angle, make_plan, readout_signs
 from qrl.quantum.unitary import op_matrices
 
 U2, U4, PERM = 0, 1, 2  # host_kernels' op kinds (not imported: that module loads numba)
@@ -37,12 +37,10 @@ _PAULIS = np.stack([_PAULI[k] for k in "xyz"]).astype(complex)  # host_kernels' 
 
 @dataclass(frozen=True, eq=False)
 class HostLayer:
-    """One layer: its matrix builder, which of its ops are matrices, and their size."""
+    """One layer: the size of its ops' matrices and whether it reads inputs."""
 
-    ops: object            # QubitwiseLayerOps or PairLayerOps (a `matrices(angles)` builder)
-    k: int                 # 2 or 4
+    k: int                 # 2 (qubitwise ops, built on the host) or 4 (fused pair ops)
     sample: bool           # reads inputs: one set of matrices per sample
-    matrix_ops: np.ndarray  # indices of the builder's ops that are matrices (not perms)
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,7 +61,7 @@ class HostPlan:
     sample_rows: int     # angle rows [0, sample_rows) are per sample, the rest shared
 
 
-def make_host_plan(circuit: Circuit, dtype, fuse: bool = True) -> HostPlan:
+def make_host_plan(circuit: Circuit, fuse: bool = True) -> HostPlan:
     """Compile the circuit into host ops: qubitwise 2x2 ops and permutations for layers of
     single-qubit gates and CNOTs, fused 4x4 pair ops for the others."""
     n = max(circuit.n_qubits, 2)
@@ -74,11 +72,11 @@ def make_host_plan(circuit: Circuit, dtype, fuse: bool = True) -> HostPlan:
     for layer, lp in zip(circuit.layers, plan.layers, strict=True):
         ql = compile_layer(layer, n) if circuit.n_qubits >= 2 else None
         if ql is not None:
-            ops, kind = QubitwiseLayerOps(ql, dtype), U2
+            kind = U2
             kinds = [kind if kd == "u" else PERM for kd in ql.kinds]
             pairs = [(q, 0) for q in ql.qubit]
         else:
-            ops, kind = PairLayerOps(lp, dtype), U4
+            kind = U4
             kinds = [kind] * lp.fused.n_ops
             pairs = list(lp.fused.qubits)
         perm_index = {}
@@ -103,9 +101,7 @@ def make_host_plan(circuit: Circuit, dtype, fuse: bool = True) -> HostPlan:
                     u += 1
             if kind == U2:
                 n_rows[lp.reads_inputs(circuit.n_inputs)] += lp.slots.shape[1]
-        matrix_ops = np.asarray([o for o, kd in enumerate(kinds) if kd != PERM], np.int32)
-        layers.append(HostLayer(ops, 2 if kind == U2 else 4, lp.reads_inputs(circuit.n_inputs),
-                                matrix_ops))
+        layers.append(HostLayer(2 if kind == U2 else 4, lp.reads_inputs(circuit.n_inputs)))
     program = np.asarray(rows, np.int64).reshape(-1, 4)
     perm_arr = (np.stack(perms) if perms else np.zeros((0, 2**n))).astype(np.int64)
     width = max([len(r) for r in u_rows], default=1)
@@ -137,7 +133,7 @@ def _tables(hp: HostPlan, inputs: jnp.ndarray, weights: jnp.ndarray, dtype):
             continue
         # elementwise 4x4 products (unitary.op_matrices): XLA:CPU's batched dots of 4x4
         # matrices cost ~145 of a CartPole forward's ~300 us outside the handler
-        build = lambda a, lp=lp, hl=hl: op_matrices(lp.fused, a, dtype)[hl.matrix_ops]  # noqa: E731
+        build = lambda a, lp=lp: op_matrices(lp.fused, a, dtype)  # noqa: E731
         if hl.sample:
             ang = jax.vmap(lambda i, lp=lp: layer_angle(lp, hp.n_inputs, i, weights))(inputs)
             m = jax.vmap(jax.vmap(build))(ang).reshape(batch, -1, 4, 4)  # [B, R*O, 4, 4]
@@ -197,7 +193,7 @@ def _target(kind: str, real) -> str:
 
 def host_readouts(circuit: Circuit, dtype, fuse: bool = True) -> Callable:
     """(inputs[B, n_in], weights[n_w]) -> readouts[B, R], adjoint gradient on the host."""
-    hp = make_host_plan(circuit, dtype, fuse)
+    hp = make_host_plan(circuit, fuse)
     real = jnp.zeros((), dtype).real.dtype
     ints, reals = static_operands(hp, real)
     d, n_r = 2**hp.n_qubits, hp.signs.shape[1]
