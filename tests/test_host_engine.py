@@ -127,3 +127,25 @@ def test_power_gates_and_mixed_layers_match_backprop():
     np.testing.assert_allclose(np.asarray(got), np.asarray(ref), atol=1e-5)
     for r, g in zip(ref_g, got_g, strict=True):
         np.testing.assert_allclose(np.asarray(g), np.asarray(r), atol=1e-4)
+
+
+def test_handler_cache_is_dropped_when_the_kernels_change(tmp_path):
+    """Numba checks a cache against the function's own file only: host_ffi's cached
+    handlers embed host_kernels' loops, so an edit of host_kernels.py must drop them."""
+    from qrl.quantum.host_ffi import drop_stale_cache, kernels_digest
+
+    digest = kernels_digest()
+    cached = [tmp_path / "host_ffi.backward_f32-300.py311.nbi",
+              tmp_path / "host_ffi.backward_f32-300.py311.1.nbc"]
+    other = tmp_path / "unitary.op_matrices-12.py311.nbi"
+    for f in [*cached, other]:
+        f.write_bytes(b"x")
+    assert drop_stale_cache(tmp_path, digest)  # no stamp yet: dropped, stamped
+    assert not any(f.exists() for f in cached) and other.exists()
+    for f in cached:
+        f.write_bytes(b"x")
+    assert not drop_stale_cache(tmp_path, digest)  # same kernels: kept
+    assert all(f.exists() for f in cached)
+    assert drop_stale_cache(tmp_path, "0" * 16)  # the kernels changed: dropped
+    assert not any(f.exists() for f in cached) and other.exists()
+    assert len(digest) == 16 and digest != "0" * 16

@@ -19,6 +19,9 @@ sum over the op's other qubits of conj(lambda) psi^T; the caller doubles it for 
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
 import numba as nb
 import numpy as np
 from numba import carray, types
@@ -323,3 +326,44 @@ def handler(kind: str, real) -> tuple[str, int]:
         _COMPILED[key] = nb.cfunc(_SIG, cache=True)(_HANDLERS[key])
     fn = _HANDLERS[key]
     return f"qrl_host_{fn.__name__}", _COMPILED[key].address
+
+
+def kernels_digest() -> str:
+    """A hash of host_kernels.py, whose loops this module's cached handlers embed."""
+    return hashlib.sha256(Path(hk.__file__).read_bytes()).hexdigest()[:16]
+
+
+def cache_folder() -> Path:
+    """Where numba caches this module: the folder numba itself picks (in-tree,
+    NUMBA_CACHE_DIR or the user's cache), else the in-tree guess."""
+    try:
+        from numba.core.caching import CacheImpl
+
+        for locator in CacheImpl._locator_classes:
+            found = locator.from_function(forward_f32, __file__)
+            if found is not None:
+                return Path(found.get_cache_path())
+    except Exception:  # a numba without these internals
+        pass
+    return Path(__file__).parent / "__pycache__"
+
+
+def drop_stale_cache(folder: Path, digest: str) -> bool:
+    """Numba checks a cached function against its own file only, so this module's cached
+    handlers would outlive an edit of host_kernels.py. The cache carries the kernels'
+    hash; on a mismatch its host_ffi entries are removed (rebuilt on first use). True if
+    it removed them."""
+    stamp = folder / "host_ffi.kernels-hash"
+    try:
+        if stamp.exists() and stamp.read_text() == digest:
+            return False
+        for f in [*folder.glob("host_ffi.*.nbi"), *folder.glob("host_ffi.*.nbc")]:
+            f.unlink(missing_ok=True)
+        folder.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(digest)
+        return True
+    except OSError:  # a read-only cache: numba then compiles in memory anyway
+        return False
+
+
+drop_stale_cache(cache_folder(), kernels_digest())

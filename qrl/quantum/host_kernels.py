@@ -57,31 +57,6 @@ def _u2c_block(x0r, x0i, x1r, x1i, ar, ai, br, bi, cr, ci, dr, di):
             x1i[j, k] = cr[k] * xi - ci[k] * xr + dr[k] * yi - di[k] * yr
 
 
-@_rows
-def _outer_block(gr, gi, lr, li, pr, pi):
-    """g += sum over the s rows of conj(l) p, per sample; l, p [s, N], g [N]."""
-    for j in range(lr.shape[0]):
-        for k in range(lr.shape[1]):
-            gr[k] += lr[j, k] * pr[j, k] + li[j, k] * pi[j, k]
-            gi[k] += lr[j, k] * pi[j, k] - li[j, k] * pr[j, k]
-
-
-@_rows
-def _mac_rows(outr, outi, er, ei, xr, xi):
-    """out += e x per sample; [N] rows."""
-    for k in range(outr.shape[0]):
-        outr[k] += er[k] * xr[k] - ei[k] * xi[k]
-        outi[k] += er[k] * xi[k] + ei[k] * xr[k]
-
-
-@_rows
-def _macc_rows(outr, outi, er, ei, xr, xi):
-    """out += conj(e) x per sample; [N] rows."""
-    for k in range(outr.shape[0]):
-        outr[k] += er[k] * xr[k] + ei[k] * xi[k]
-        outi[k] += er[k] * xi[k] - ei[k] * xr[k]
-
-
 @_jit
 def _u2(re, im, n, q, mr, mi, dag):
     """State <- M (or M^dagger) on qubit q; M re/im [2, 2, N]. The amplitudes with qubit q
@@ -97,6 +72,29 @@ def _u2(re, im, n, q, mr, mi, dag):
             _u2c_block(re[h:h + s], im[h:h + s], re[h + s:h + 2 * s], im[h + s:h + 2 * s], *e)
         else:
             _u2_block(re[h:h + s], im[h:h + s], re[h + s:h + 2 * s], im[h + s:h + 2 * s], *e)
+
+
+@_rows
+def _u4_row(tr, ti, e0r, e0i, e1r, e1i, e2r, e2i, e3r, e3i,
+            x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i):
+    """t = sum_c e_c x_c per sample: one output row of a 4x4 op; [N] rows. Summed in
+    the order of a running sum over c (the rounding of the loops before)."""
+    for k in range(tr.shape[0]):
+        tr[k] = (((e0r[k] * x0r[k] - e0i[k] * x0i[k]) + (e1r[k] * x1r[k] - e1i[k] * x1i[k]))
+                 + (e2r[k] * x2r[k] - e2i[k] * x2i[k])) + (e3r[k] * x3r[k] - e3i[k] * x3i[k])
+        ti[k] = (((e0r[k] * x0i[k] + e0i[k] * x0r[k]) + (e1r[k] * x1i[k] + e1i[k] * x1r[k]))
+                 + (e2r[k] * x2i[k] + e2i[k] * x2r[k])) + (e3r[k] * x3i[k] + e3i[k] * x3r[k])
+
+
+@_rows
+def _u4c_row(tr, ti, e0r, e0i, e1r, e1i, e2r, e2i, e3r, e3i,
+             x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i):
+    """As _u4_row with every entry conjugated."""
+    for k in range(tr.shape[0]):
+        tr[k] = (((e0r[k] * x0r[k] + e0i[k] * x0i[k]) + (e1r[k] * x1r[k] + e1i[k] * x1i[k]))
+                 + (e2r[k] * x2r[k] + e2i[k] * x2i[k])) + (e3r[k] * x3r[k] + e3i[k] * x3i[k])
+        ti[k] = (((e0r[k] * x0i[k] - e0i[k] * x0r[k]) + (e1r[k] * x1i[k] - e1i[k] * x1r[k]))
+                 + (e2r[k] * x2i[k] - e2i[k] * x2r[k])) + (e3r[k] * x3i[k] - e3i[k] * x3r[k])
 
 
 @_jit
@@ -118,35 +116,52 @@ def _u4(re, im, n, qa, qb, mr, mi, dag, tr, ti):
     """State <- M (or M^dagger) on qubits (qa, qb); M re/im [4, 4, N]; tr, ti [4, N]."""
     groups = _quads(re.shape[0], n, qa, qb)
     for k in range(groups.shape[0]):
-        idx = groups[k]
-        tr[:] = 0.0
-        ti[:] = 0.0
+        i0, i1, i2, i3 = groups[k, 0], groups[k, 1], groups[k, 2], groups[k, 3]
         for r in range(4):
-            for c in range(4):
-                if dag:
-                    _macc_rows(tr[r], ti[r], mr[c, r], mi[c, r], re[idx[c]], im[idx[c]])
-                else:
-                    _mac_rows(tr[r], ti[r], mr[r, c], mi[r, c], re[idx[c]], im[idx[c]])
-        for r in range(4):
-            re[idx[r]] = tr[r]
-            im[idx[r]] = ti[r]
+            if dag:
+                _u4c_row(tr[r], ti[r], mr[0, r], mi[0, r], mr[1, r], mi[1, r], mr[2, r],
+                         mi[2, r], mr[3, r], mi[3, r], re[i0], im[i0], re[i1], im[i1],
+                         re[i2], im[i2], re[i3], im[i3])
+            else:
+                _u4_row(tr[r], ti[r], mr[r, 0], mi[r, 0], mr[r, 1], mi[r, 1], mr[r, 2],
+                        mi[r, 2], mr[r, 3], mi[r, 3], re[i0], im[i0], re[i1], im[i1],
+                        re[i2], im[i2], re[i3], im[i3])
+        for r, i in enumerate((i0, i1, i2, i3)):
+            re[i] = tr[r]
+            im[i] = ti[r]
 
 
 @_rows
-def _permute_rows(x, src, perm, dag):
-    """x[i] = src[perm[i]] (dag: x[perm[i]] = src[i]); x, src [2^n, N]."""
-    for i in range(perm.shape[0]):
-        a, b = (perm[i], i) if dag else (i, perm[i])
-        for k in range(x.shape[1]):
-            x[a, k] = src[b, k]
+def _copy_row(dst, src):
+    for k in range(dst.shape[0]):
+        dst[k] = src[k]
 
 
 @_jit
 def _permute(x, perm, dag, scratch):
-    """x <- x[perm] (dag: the inverse, x[perm] <- x); scratch [>= 2^n, N]."""
+    """x <- x[perm] (dag: the inverse, x[perm] <- x) in place, cycle by cycle: each moved
+    row is copied once (fixed rows, half of a CNOT's, not at all); scratch [>= 2^n, N]."""
     d = x.shape[0]
-    scratch[:d] = x
-    _permute_rows(x, scratch[:d], perm, dag)
+    p = perm
+    if dag:
+        p = np.empty(d, np.int64)
+        for i in range(d):
+            p[perm[i]] = i
+    done = np.zeros(d, np.bool_)
+    tmp = scratch[0]
+    for i in range(d):
+        if done[i] or p[i] == i:
+            continue
+        _copy_row(tmp, x[i])
+        j = i
+        while True:
+            done[j] = True
+            k = p[j]
+            if k == i:
+                _copy_row(x[j], tmp)
+                break
+            _copy_row(x[j], x[k])
+            j = k
 
 
 @_jit
@@ -162,6 +177,34 @@ def _apply(re, im, n, op, t2r, t2i, t4r, t4i, perms, dag, scratch):
         _permute(im, perms[t], dag, scratch)
 
 
+@_rows
+def _outer2_block(g0r, g0i, g1r, g1i, lr, li, p0r, p0i, p1r, p1i):
+    """g_c += sum over the s rows of conj(l) p_c per sample, c = 0, 1; l, p [s, N], g [N]."""
+    for j in range(lr.shape[0]):
+        for k in range(lr.shape[1]):
+            a, b = lr[j, k], li[j, k]
+            g0r[k] += a * p0r[j, k] + b * p0i[j, k]
+            g0i[k] += a * p0i[j, k] - b * p0r[j, k]
+            g1r[k] += a * p1r[j, k] + b * p1i[j, k]
+            g1i[k] += a * p1i[j, k] - b * p1r[j, k]
+
+
+@_rows
+def _outer4(g0r, g0i, g1r, g1i, g2r, g2i, g3r, g3i, lr, li,
+            p0r, p0i, p1r, p1i, p2r, p2i, p3r, p3i):
+    """g_c += conj(l) p_c per sample for c = 0..3 (one row of a 4x4 op's cotangent)."""
+    for k in range(lr.shape[0]):
+        a, b = lr[k], li[k]
+        g0r[k] += a * p0r[k] + b * p0i[k]
+        g0i[k] += a * p0i[k] - b * p0r[k]
+        g1r[k] += a * p1r[k] + b * p1i[k]
+        g1i[k] += a * p1i[k] - b * p1r[k]
+        g2r[k] += a * p2r[k] + b * p2i[k]
+        g2i[k] += a * p2i[k] - b * p2r[k]
+        g3r[k] += a * p3r[k] + b * p3i[k]
+        g3i[k] += a * p3i[k] - b * p3r[k]
+
+
 @_jit
 def _cotangent(lr, li, pr, pi, n, op, g2r, g2i, g4r, g4i):
     """Add conj(lambda)[r] psi[c], over the op's other qubits, into its cotangent."""
@@ -169,21 +212,23 @@ def _cotangent(lr, li, pr, pi, n, op, g2r, g2i, g4r, g4i):
     d = lr.shape[0]
     if kind == U2:
         s = 1 << (n - 1 - qa)
+        gr, gi = g2r[t], g2i[t]
         for h in range(0, d, 2 * s):
+            p0r, p0i, p1r, p1i = pr[h:h + s], pi[h:h + s], pr[h + s:h + 2 * s], pi[h + s:h + 2 * s]
             for r in range(2):
-                for c in range(2):
-                    a, e = h + r * s, h + c * s
-                    _outer_block(g2r[t, r, c], g2i[t, r, c], lr[a:a + s], li[a:a + s],
-                                 pr[e:e + s], pi[e:e + s])
+                a = h + r * s
+                _outer2_block(gr[r, 0], gi[r, 0], gr[r, 1], gi[r, 1], lr[a:a + s], li[a:a + s],
+                              p0r, p0i, p1r, p1i)
     elif kind == U4:
         groups = _quads(d, n, qa, qb)
+        gr, gi = g4r[t], g4i[t]
         for k in range(groups.shape[0]):
-            idx = groups[k]
+            i0, i1, i2, i3 = groups[k, 0], groups[k, 1], groups[k, 2], groups[k, 3]
             for r in range(4):
-                for c in range(4):
-                    a, e = idx[r], idx[c]
-                    _outer_block(g4r[t, r, c], g4i[t, r, c], lr[a:a + 1], li[a:a + 1], pr[e:e + 1],
-                                 pi[e:e + 1])
+                a = groups[k, r]
+                _outer4(gr[r, 0], gi[r, 0], gr[r, 1], gi[r, 1], gr[r, 2], gi[r, 2], gr[r, 3],
+                        gi[r, 3], lr[a], li[a], pr[i0], pi[i0], pr[i1], pi[i1], pr[i2],
+                        pi[i2], pr[i3], pi[i3])
 
 
 @_jit
