@@ -149,3 +149,71 @@ def test_handler_cache_is_dropped_when_the_kernels_change(tmp_path):
     assert drop_stale_cache(tmp_path, "0" * 16)  # the kernels changed: dropped
     assert not any(f.exists() for f in cached) and other.exists()
     assert len(digest) == 16 and digest != "0" * 16
+
+
+
+def test_kernel_arithmetic_is_plain_ieee():
+    """The op loops round like numpy's float32 evaluation of the same expressions, bit
+    for bit: no fused multiply-adds. (With FMA contraction on, numba's in-process compile
+    and its cached code rounded differently, so a run's numbers depended on a warm cache;
+    plain IEEE arithmetic leaves the compiler nothing to choose.)"""
+    from qrl.quantum import host_kernels as hk
+
+    rng = np.random.default_rng(3)
+    n, n_s = 3, 16
+    f32 = lambda *shape: rng.normal(size=shape).astype(np.float32)  # noqa: E731
+    psi, lam, m2, m4 = f32(2, 2**n, n_s), f32(2, 2**n, n_s), f32(2, 2, 2, n_s), f32(2, 4, 4, n_s)
+    q, (qa, qb) = 1, (0, 2)
+
+    def cmul(er, ei, xr, xi, conj):  # (re, im) of e x, or of conj(e) x
+        return (er * xr + ei * xi, er * xi - ei * xr) if conj else (er * xr - ei * xi,
+                                                                     er * xi + ei * xr)
+
+    for dag in (False, True):
+        got = psi.copy()
+        hk._u2(got, n, q, m2, dag, np.empty((2, 4, n_s), np.float32))
+        want = psi.copy()
+        s = 1 << (n - 1 - q)
+        for h in range(0, 2**n, 2 * s):
+            for j in range(h, h + s):
+                x, y = psi[:, j], psi[:, j + s]
+                for r, row in ((0, j), (1, j + s)):
+                    (e0r, e0i), (e1r, e1i) = ((m2[:, 0, r], m2[:, 1, r]) if dag
+                                              else (m2[:, r, 0], m2[:, r, 1]))
+                    if dag:
+                        want[0, row] = e0r * x[0] + e0i * x[1] + e1r * y[0] + e1i * y[1]
+                        want[1, row] = e0r * x[1] - e0i * x[0] + e1r * y[1] - e1i * y[0]
+                    else:
+                        want[0, row] = e0r * x[0] - e0i * x[1] + e1r * y[0] - e1i * y[1]
+                        want[1, row] = e0r * x[1] + e0i * x[0] + e1r * y[1] + e1i * y[0]
+        np.testing.assert_array_equal(got, want)
+
+        got = psi.copy()
+        hk._u4(got, n, qa, qb, m4, dag, np.empty((2, 4, n_s), np.float32))
+        want = psi.copy()
+        sa, sb = 1 << (n - 1 - qa), 1 << (n - 1 - qb)
+        for i in range(2**n):
+            if i & sa or i & sb:
+                continue
+            rows = (i, i | sb, i | sa, i | sa | sb)
+            for r, row in enumerate(rows):
+                terms = [cmul(*(m4[:, c, r] if dag else m4[:, r, c]), *psi[:, rows[c]], dag)
+                         for c in range(4)]
+                want[0, row] = ((terms[0][0] + terms[1][0]) + terms[2][0]) + terms[3][0]
+                want[1, row] = ((terms[0][1] + terms[1][1]) + terms[2][1]) + terms[3][1]
+        np.testing.assert_array_equal(got, want, err_msg=f"u4 dag={dag}")
+
+    g = np.zeros((2, 4, 4, n_s), np.float32)
+    hk._u4_cotangent(lam, psi, n, qa, qb, g)
+    want = np.zeros_like(g)
+    for i in range(2**n):
+        if i & sa or i & sb:
+            continue
+        rows = (i, i | sb, i | sa, i | sa | sb)
+        for r in range(4):
+            a, b = lam[:, rows[r]]
+            for c in range(4):
+                p = psi[:, rows[c]]
+                want[0, r, c] += a * p[0] + b * p[1]
+                want[1, r, c] += a * p[1] - b * p[0]
+    np.testing.assert_array_equal(g, want)

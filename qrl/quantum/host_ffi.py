@@ -125,7 +125,11 @@ def _plan(frame, like):
     ga = reals[n_r * d:n_r * d + n2 * kmax].astype(np.float64).reshape(n2, kmax)
     gb = reals[n_r * d + n2 * kmax:n_r * d + 2 * n2 * kmax].astype(np.float64).reshape(n2,
                                                                                        kmax)
-    return n, program, perms, members, paulis, shared, signs, ga, gb
+    inverses = np.empty_like(perms)
+    for t in range(n_perm):
+        for i in range(d):
+            inverses[t, perms[t, i]] = i
+    return n, program, perms, inverses, members, paulis, shared, signs, ga, gb
 
 
 @_jit
@@ -136,8 +140,32 @@ def _lead_count(frame, i):
 
 
 @_jit
+def _fold_ops(x, n_lead, n_ops, inner, n_b):
+    """[L, 2, n_ops, inner, B] flat -> [n_ops, 2, inner, L x B]: op-major, each op's re/im
+    block contiguous, the problems' samples side by side."""
+    out = np.empty((n_ops, 2, inner, n_lead * n_b), x.dtype)
+    v = x.reshape(n_lead, 2, n_ops, inner, n_b)
+    for t in range(n_ops):
+        for ri in range(2):
+            for ell in range(n_lead):
+                out[t, ri, :, ell * n_b:(ell + 1) * n_b] = v[ell, ri, t]
+    return out
+
+
+@_jit
+def _unfold_ops(y, n_lead, n_ops, inner, n_b, out):
+    """Inverse of _fold_ops into flat `out` [L, 2, n_ops, inner, B]."""
+    v = out.reshape(n_lead, 2, n_ops, inner, n_b)
+    for t in range(n_ops):
+        for ri in range(2):
+            for ell in range(n_lead):
+                v[ell, ri, t] = y[t, ri, :, ell * n_b:(ell + 1) * n_b]
+
+
+@_jit
 def _inputs(frame, like):
-    """trig [4, A, N] and t4 re/im [N4, 4, 4, N] with the vmapped axes folded (N = L x B)."""
+    """trig [4, A, N] and the 4x4 matrices t4 [N4, 2, 4, 4, N] (op, re/im, row, col) with
+    the vmapped axes folded (N = L x B)."""
     trig, dt = _buffer(frame, False, 2, like)
     t4, d4 = _buffer(frame, False, 3, like)
     n_b = dt[dt.shape[0] - 1]
@@ -145,7 +173,7 @@ def _inputs(frame, like):
     a = dt[dt.shape[0] - 2]
     n4 = d4[d4.shape[0] - 4]
     trig = _fold(trig, n_lead, 4 * a, n_b).reshape(4, a, n_lead * n_b)
-    t4 = _fold(t4, n_lead, 2 * n4 * 16, n_b).reshape(2, n4, 4, 4, n_lead * n_b)
+    t4 = _fold_ops(t4, n_lead, n4, 16, n_b).reshape(n4, 2, 4, 4, n_lead * n_b)
     return trig, t4, n_lead, n_b
 
 
@@ -183,49 +211,47 @@ def _firsts(trig, n_lead, n_b):
 
 @_jit
 def _u2_tables(members, gb, paulis, shared, trig, n_lead, n_b, like):
-    """Every 2x2 op's matrices [N2, 2, 2, N] (re, im); a shared op's built once per problem
-    and copied to its samples. Also the split of the ops and the problems' trig [4, A, L]."""
+    """Every 2x2 op's matrices [N2, 2, 2, 2, N] (op, re/im, row, col); a shared op's built
+    once per problem and copied to its samples. Also the split of the ops and the problems'
+    trig [4, A, L]."""
     n2, n_s = members.shape[0], trig.shape[2]
     per, sh = _op_split(shared)
-    t2r = np.empty((n2, 2, 2, n_s), like.dtype)
-    t2i = np.empty_like(t2r)
-    hk.build_u2(members, gb, paulis, trig, t2r, t2i, per)
+    t2 = np.empty((n2, 2, 2, 2, n_s), like.dtype)
+    hk.build_u2(members, gb, paulis, trig, t2, per)
     trig_l = _firsts(trig, n_lead, n_b)
-    hr = np.empty((n2, 2, 2, n_lead), like.dtype)
-    hi = np.empty_like(hr)
-    hk.build_u2(members, gb, paulis, trig_l, hr, hi, sh)
+    h = np.empty((n2, 2, 2, 2, n_lead), like.dtype)
+    hk.build_u2(members, gb, paulis, trig_l, h, sh)
     for t in sh:
-        for r in range(2):
-            for c in range(2):
-                for ell in range(n_lead):
-                    vr, vi = hr[t, r, c, ell], hi[t, r, c, ell]
-                    for b in range(ell * n_b, (ell + 1) * n_b):
-                        t2r[t, r, c, b] = vr
-                        t2i[t, r, c, b] = vi
-    return t2r, t2i, per, sh, trig_l
+        for ri in range(2):
+            for r in range(2):
+                for c in range(2):
+                    for ell in range(n_lead):
+                        v = h[t, ri, r, c, ell]
+                        for b in range(ell * n_b, (ell + 1) * n_b):
+                            t2[t, ri, r, c, b] = v
+    return t2, per, sh, trig_l
 
 
 @_jit
-def _angle_grads(members, ga, gb, paulis, trig, trig_l, per, sh, g2r, g2i, n_lead, n_b):
+def _angle_grads(members, ga, gb, paulis, trig, trig_l, per, sh, g2, n_lead, n_b):
     """d/d(angle rows) [A, N]: per-sample ops per sample; a shared op's cotangent summed
     over each problem's samples first, its gradient put on the problem's first sample
     (the caller sums the samples)."""
     n2, n_s = members.shape[0], trig.shape[2]
-    dtheta = np.zeros((trig.shape[1], n_s), g2r.dtype)
-    hk.grad_u2(members, ga, gb, paulis, trig, g2r, g2i, dtheta, per)
-    hr = np.zeros((n2, 2, 2, n_lead), g2r.dtype)
-    hi = np.zeros_like(hr)
+    dtheta = np.zeros((trig.shape[1], n_s), g2.dtype)
+    hk.grad_u2(members, ga, gb, paulis, trig, g2, dtheta, per)
+    h = np.zeros((n2, 2, 2, 2, n_lead), g2.dtype)
     for t in sh:
-        for r in range(2):
-            for c in range(2):
-                for ell in range(n_lead):
-                    sr, si = 0.0, 0.0
-                    for b in range(ell * n_b, (ell + 1) * n_b):
-                        sr += g2r[t, r, c, b]
-                        si += g2i[t, r, c, b]
-                    hr[t, r, c, ell], hi[t, r, c, ell] = sr, si
-    dth_l = np.zeros((trig.shape[1], n_lead), g2r.dtype)
-    hk.grad_u2(members, ga, gb, paulis, trig_l, hr, hi, dth_l, sh)
+        for ri in range(2):
+            for r in range(2):
+                for c in range(2):
+                    for ell in range(n_lead):
+                        acc = 0.0
+                        for b in range(ell * n_b, (ell + 1) * n_b):
+                            acc += g2[t, ri, r, c, b]
+                        h[t, ri, r, c, ell] = acc
+    dth_l = np.zeros((trig.shape[1], n_lead), g2.dtype)
+    hk.grad_u2(members, ga, gb, paulis, trig_l, h, dth_l, sh)
     for r in range(dth_l.shape[0]):
         for ell in range(n_lead):
             dtheta[r, ell * n_b] += dth_l[r, ell]
@@ -235,13 +261,13 @@ def _angle_grads(members, ga, gb, paulis, trig, trig_l, per, sh, g2r, g2i, n_lea
 @_jit
 def forward_frame(frame, like):
     """The forward target's body (see the module docstring)."""
-    n, program, perms, members, paulis, shared, signs, ga, gb = _plan(frame, like)
+    n, program, perms, inverses, members, paulis, shared, signs, ga, gb = _plan(frame, like)
     trig, t4, n_lead, n_b = _inputs(frame, like)
     d, n_r, n_s = 1 << n, signs.shape[1], n_lead * n_b
-    t2r, t2i, _, _, _ = _u2_tables(members, gb, paulis, shared, trig, n_lead, n_b, like)
+    t2, _, _, _ = _u2_tables(members, gb, paulis, shared, trig, n_lead, n_b, like)
     psi = np.empty((2, d, n_s), like.dtype)
     out = np.empty((n_r, n_s), like.dtype)
-    hk.forward(program, n, perms, t2r, t2i, t4[0], t4[1], signs, psi[0], psi[1], out)
+    hk.forward(program, n, perms, inverses, t2, t4, signs, psi, out)
     readouts, _ = _buffer(frame, True, 0, like)
     r = readouts.reshape(n_lead, n_b, n_r)
     for ell in range(n_lead):
@@ -255,7 +281,7 @@ def forward_frame(frame, like):
 @_jit
 def backward_frame(frame, like):
     """The backward target's body (see the module docstring)."""
-    n, program, perms, members, paulis, shared, signs, ga, gb = _plan(frame, like)
+    n, program, perms, inverses, members, paulis, shared, signs, ga, gb = _plan(frame, like)
     trig, t4, n_lead, n_b = _inputs(frame, like)
     d, n_r, n_s = 1 << n, signs.shape[1], n_lead * n_b
     psi_in, _ = _buffer(frame, False, 4, like)
@@ -267,18 +293,15 @@ def backward_frame(frame, like):
         for b in range(n_b):
             for k in range(n_r):
                 ct[k, ell * n_b + b] = c[ell, b, k]
-    t2r, t2i, per, sh, trig_l = _u2_tables(members, gb, paulis, shared, trig, n_lead, n_b,
-                                           like)
-    g2r, g2i = np.zeros_like(t2r), np.zeros_like(t2i)
+    t2, per, sh, trig_l = _u2_tables(members, gb, paulis, shared, trig, n_lead, n_b, like)
+    g2 = np.zeros_like(t2)
     g4 = np.zeros_like(t4)
-    hk.backward(program, n, perms, t2r, t2i, t4[0], t4[1], signs, psi[0], psi[1], ct,
-                g2r, g2i, g4[0], g4[1])
-    dtheta = _angle_grads(members, ga, gb, paulis, trig, trig_l, per, sh, g2r, g2i, n_lead,
-                          n_b)
+    hk.backward(program, n, perms, inverses, t2, t4, signs, psi, ct, g2, g4)
+    dtheta = _angle_grads(members, ga, gb, paulis, trig, trig_l, per, sh, g2, n_lead, n_b)
     out0, _ = _buffer(frame, True, 0, like)
     _unfold(dtheta, n_lead, trig.shape[1], n_b, out0)
     out1, _ = _buffer(frame, True, 1, like)
-    _unfold(g4.reshape(-1, n_s), n_lead, g4.size // n_s, n_b, out1)
+    _unfold_ops(g4.reshape(g4.shape[0], 2, 16, n_s), n_lead, g4.shape[0], 16, n_b, out1)
 
 
 _SIG = types.voidptr(types.voidptr)

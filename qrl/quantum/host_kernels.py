@@ -1,19 +1,26 @@
 """Compiled CPU loops (numba) for small statevectors: a whole batch through a list of ops.
 
-The states of a batch of N samples are two real arrays re, im [2^n, N], the samples on the
-fast axis, so that every innermost loop runs over samples and compiles to vector
-instructions (each loop is a function of separate 1-D rows: LLVM then checks their
-overlap once and vectorises; loops over rows of one 2-D array it leaves scalar). An op is
-a row of `program` [n_ops, 4] = (kind, qubit a, qubit b, table index):
+The states of a batch of N samples are one real array psi [2, 2^n, N] (re, im), the
+samples on the fast axis, so that every innermost loop runs over samples and compiles to
+vector instructions. An op is one loop nest over the whole state (a call per run of rows
+cost more than the arithmetic at these sizes); it reads psi and writes a small scratch,
+copied back (LLVM vectorises a loop whose stores go to another array than its loads
+after one overlap check, and leaves a loop that reads and writes rows of one array
+scalar). An op is a row of `program` [n_ops, 4] = (kind, qubit a, qubit b, table index):
 
-    U2    2x2 on qubit a:                     table re/im [N2, 2, 2, N], one per sample
-    U4    4x4 on qubits (a, b), a the high bit: table re/im [N4, 4, 4, N]
-    PERM  amplitudes permuted, new = old[perm]: perms [P, 2^n]
+    U2    2x2 on qubit a:                     table [N2, 2, 2, 2, N] (op, re/im, row, col)
+    U4    4x4 on qubits (a, b), a the high bit: table [N4, 2, 4, 4, N]
+    PERM  amplitudes permuted, new = old[perm]: perms [P, 2^n] and their inverses
 
 Qubit 0 is the most significant bit of an amplitude's index (as everywhere in qrl). A matrix
 shared by the batch is given once per sample too (broadcast by the caller): the loops then
 have one shape, and the samples of several problems (seeds vmapped together) form one long
 row, which is what makes the loops fast (a 32-sample row is mostly loop overhead).
+
+No fast-math flags, not even FMA contraction: with them numba's in-process compile and
+its cached code rounded differently (measured: the same inputs gave states 1e-7 apart), so
+a run's numbers depended on whether the cache was warm. Plain IEEE arithmetic gives the
+same bits either way (`tests/test_host_engine.py`).
 
 `forward` gives the readouts and the final states; `backward` runs the adjoint sweep
 (Jones & Gacon 2020: undo psi, take the op's cotangent, undo lambda, op by op in reverse)
@@ -29,106 +36,81 @@ import numpy as np
 U2, U4, PERM = 0, 1, 2
 
 _jit = nb.njit(cache=True, nogil=True)
-_rows = nb.njit(cache=True, nogil=True, fastmath={"contract"})  # leaf loops: FMAs
+_rows = _jit  # the leaf loops (once with fastmath={"contract"}: see the module docstring)
 
 
 @_rows
-def _u2_block(x0r, x0i, x1r, x1i, ar, ai, br, bi, cr, ci, dr, di):
-    """[x0; x1] <- [[a, b], [c, d]] [x0; x1] per sample. x*: [s, N] (s rows of N samples);
-    entries [N]."""
-    for j in range(x0r.shape[0]):
-        for k in range(x0r.shape[1]):
-            xr, xi, yr, yi = x0r[j, k], x0i[j, k], x1r[j, k], x1i[j, k]
-            x0r[j, k] = ar[k] * xr - ai[k] * xi + br[k] * yr - bi[k] * yi
-            x0i[j, k] = ar[k] * xi + ai[k] * xr + br[k] * yi + bi[k] * yr
-            x1r[j, k] = cr[k] * xr - ci[k] * xi + dr[k] * yr - di[k] * yi
-            x1i[j, k] = cr[k] * xi + ci[k] * xr + dr[k] * yi + di[k] * yr
-
-
-@_rows
-def _u2c_block(x0r, x0i, x1r, x1i, ar, ai, br, bi, cr, ci, dr, di):
-    """As _u2_block with every entry conjugated (the adjoint, given transposed entries)."""
-    for j in range(x0r.shape[0]):
-        for k in range(x0r.shape[1]):
-            xr, xi, yr, yi = x0r[j, k], x0i[j, k], x1r[j, k], x1i[j, k]
-            x0r[j, k] = ar[k] * xr + ai[k] * xi + br[k] * yr + bi[k] * yi
-            x0i[j, k] = ar[k] * xi - ai[k] * xr + br[k] * yi - bi[k] * yr
-            x1r[j, k] = cr[k] * xr + ci[k] * xi + dr[k] * yr + di[k] * yi
-            x1i[j, k] = cr[k] * xi - ci[k] * xr + dr[k] * yi - di[k] * yr
-
-
-@_jit
-def _u2(re, im, n, q, mr, mi, dag):
-    """State <- M (or M^dagger) on qubit q; M re/im [2, 2, N]. The amplitudes with qubit q
-    at 0 come in 2^q runs of s = 2^(n-1-q) consecutive rows, each followed by its partner
-    run (q at 1): one call per run."""
+def _u2(psi, n, q, m, dag, t):
+    """psi [2, 2^n, N] <- M (or M^dagger) on qubit q, in place; m [2, 2, 2, N] (re/im, row,
+    col), t [2, 2, N] scratch. The amplitudes with qubit q at 0 come in runs of
+    s = 2^(n-1-q) rows, each followed by its partner run (q at 1); each pair of rows is
+    written to t and copied back (a loop that reads and writes the same rows of psi would
+    stay scalar)."""
     s = 1 << (n - 1 - q)
-    if dag:
-        e = (mr[0, 0], mi[0, 0], mr[1, 0], mi[1, 0], mr[0, 1], mi[0, 1], mr[1, 1], mi[1, 1])
-    else:
-        e = (mr[0, 0], mi[0, 0], mr[0, 1], mi[0, 1], mr[1, 0], mi[1, 0], mr[1, 1], mi[1, 1])
-    for h in range(0, re.shape[0], 2 * s):
-        if dag:
-            _u2c_block(re[h:h + s], im[h:h + s], re[h + s:h + 2 * s], im[h + s:h + 2 * s], *e)
-        else:
-            _u2_block(re[h:h + s], im[h:h + s], re[h + s:h + 2 * s], im[h + s:h + 2 * s], *e)
+    n_s = psi.shape[2]
+    for h in range(0, psi.shape[1], 2 * s):
+        for j in range(h, h + s):
+            if dag:
+                for k in range(n_s):
+                    xr, xi, yr, yi = psi[0, j, k], psi[1, j, k], psi[0, j + s, k], psi[1, j + s, k]
+                    ar, ai, br, bi = m[0, 0, 0, k], m[1, 0, 0, k], m[0, 1, 0, k], m[1, 1, 0, k]
+                    cr, ci, dr, di = m[0, 0, 1, k], m[1, 0, 1, k], m[0, 1, 1, k], m[1, 1, 1, k]
+                    t[0, 0, k] = ar * xr + ai * xi + br * yr + bi * yi
+                    t[1, 0, k] = ar * xi - ai * xr + br * yi - bi * yr
+                    t[0, 1, k] = cr * xr + ci * xi + dr * yr + di * yi
+                    t[1, 1, k] = cr * xi - ci * xr + dr * yi - di * yr
+            else:
+                for k in range(n_s):
+                    xr, xi, yr, yi = psi[0, j, k], psi[1, j, k], psi[0, j + s, k], psi[1, j + s, k]
+                    ar, ai, br, bi = m[0, 0, 0, k], m[1, 0, 0, k], m[0, 0, 1, k], m[1, 0, 1, k]
+                    cr, ci, dr, di = m[0, 1, 0, k], m[1, 1, 0, k], m[0, 1, 1, k], m[1, 1, 1, k]
+                    t[0, 0, k] = ar * xr - ai * xi + br * yr - bi * yi
+                    t[1, 0, k] = ar * xi + ai * xr + br * yi + bi * yr
+                    t[0, 1, k] = cr * xr - ci * xi + dr * yr - di * yi
+                    t[1, 1, k] = cr * xi + ci * xr + dr * yi + di * yr
+            for k in range(n_s):
+                psi[0, j, k] = t[0, 0, k]
+                psi[1, j, k] = t[1, 0, k]
+                psi[0, j + s, k] = t[0, 1, k]
+                psi[1, j + s, k] = t[1, 1, k]
 
 
 @_rows
-def _u4_row(tr, ti, e0r, e0i, e1r, e1i, e2r, e2i, e3r, e3i,
-            x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i):
-    """t = sum_c e_c x_c per sample: one output row of a 4x4 op; [N] rows. Summed in
-    the order of a running sum over c (the rounding of the loops before)."""
-    for k in range(tr.shape[0]):
-        tr[k] = (((e0r[k] * x0r[k] - e0i[k] * x0i[k]) + (e1r[k] * x1r[k] - e1i[k] * x1i[k]))
-                 + (e2r[k] * x2r[k] - e2i[k] * x2i[k])) + (e3r[k] * x3r[k] - e3i[k] * x3i[k])
-        ti[k] = (((e0r[k] * x0i[k] + e0i[k] * x0r[k]) + (e1r[k] * x1i[k] + e1i[k] * x1r[k]))
-                 + (e2r[k] * x2i[k] + e2i[k] * x2r[k])) + (e3r[k] * x3i[k] + e3i[k] * x3r[k])
-
-
-@_rows
-def _u4c_row(tr, ti, e0r, e0i, e1r, e1i, e2r, e2i, e3r, e3i,
-             x0r, x0i, x1r, x1i, x2r, x2i, x3r, x3i):
-    """As _u4_row with every entry conjugated."""
-    for k in range(tr.shape[0]):
-        tr[k] = (((e0r[k] * x0r[k] + e0i[k] * x0i[k]) + (e1r[k] * x1r[k] + e1i[k] * x1i[k]))
-                 + (e2r[k] * x2r[k] + e2i[k] * x2i[k])) + (e3r[k] * x3r[k] + e3i[k] * x3i[k])
-        ti[k] = (((e0r[k] * x0i[k] - e0i[k] * x0r[k]) + (e1r[k] * x1i[k] - e1i[k] * x1r[k]))
-                 + (e2r[k] * x2i[k] - e2i[k] * x2r[k])) + (e3r[k] * x3i[k] - e3i[k] * x3r[k])
-
-
-@_jit
-def _quads(d, n, qa, qb):
-    """The [d/4, 4] amplitude indices of every 4x4 group on qubits (qa, qb), qa high."""
+def _u4(psi, n, qa, qb, m, dag, t):
+    """psi [2, 2^n, N] <- M (or M^dagger) on qubits (qa, qb), qa the high bit, in place;
+    m [2, 4, 4, N], t [2, 4, N] scratch. Each output row is summed in the order of a running
+    sum over the columns."""
     sa, sb = 1 << (n - 1 - qa), 1 << (n - 1 - qb)
-    out = np.empty((d // 4, 4), np.int64)
-    k = 0
-    for i in range(d):
+    n_s = psi.shape[2]
+    for i in range(psi.shape[1]):
         if i & sa or i & sb:
             continue
-        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = i, i | sb, i | sa, i | sa | sb
-        k += 1
-    return out
-
-
-@_jit
-def _u4(re, im, n, qa, qb, mr, mi, dag, tr, ti):
-    """State <- M (or M^dagger) on qubits (qa, qb); M re/im [4, 4, N]; tr, ti [4, N]."""
-    groups = _quads(re.shape[0], n, qa, qb)
-    for k in range(groups.shape[0]):
-        i0, i1, i2, i3 = groups[k, 0], groups[k, 1], groups[k, 2], groups[k, 3]
+        i0, i1, i2, i3 = i, i | sb, i | sa, i | sa | sb
         for r in range(4):
-            if dag:
-                _u4c_row(tr[r], ti[r], mr[0, r], mi[0, r], mr[1, r], mi[1, r], mr[2, r],
-                         mi[2, r], mr[3, r], mi[3, r], re[i0], im[i0], re[i1], im[i1],
-                         re[i2], im[i2], re[i3], im[i3])
-            else:
-                _u4_row(tr[r], ti[r], mr[r, 0], mi[r, 0], mr[r, 1], mi[r, 1], mr[r, 2],
-                        mi[r, 2], mr[r, 3], mi[r, 3], re[i0], im[i0], re[i1], im[i1],
-                        re[i2], im[i2], re[i3], im[i3])
-        for r, i in enumerate((i0, i1, i2, i3)):
-            re[i] = tr[r]
-            im[i] = ti[r]
+            for k in range(n_s):
+                x0r, x0i, x1r, x1i = psi[0, i0, k], psi[1, i0, k], psi[0, i1, k], psi[1, i1, k]
+                x2r, x2i, x3r, x3i = psi[0, i2, k], psi[1, i2, k], psi[0, i3, k], psi[1, i3, k]
+                if dag:  # entries m[c, r], conjugated
+                    e0r, e0i, e1r, e1i = m[0, 0, r, k], -m[1, 0, r, k], m[0, 1, r, k], \
+                        -m[1, 1, r, k]
+                    e2r, e2i, e3r, e3i = m[0, 2, r, k], -m[1, 2, r, k], m[0, 3, r, k], \
+                        -m[1, 3, r, k]
+                else:
+                    e0r, e0i, e1r, e1i = m[0, r, 0, k], m[1, r, 0, k], m[0, r, 1, k], m[1, r, 1, k]
+                    e2r, e2i, e3r, e3i = m[0, r, 2, k], m[1, r, 2, k], m[0, r, 3, k], m[1, r, 3, k]
+                t[0, r, k] = (((e0r * x0r - e0i * x0i) + (e1r * x1r - e1i * x1i))
+                              + (e2r * x2r - e2i * x2i)) + (e3r * x3r - e3i * x3i)
+                t[1, r, k] = (((e0r * x0i + e0i * x0r) + (e1r * x1i + e1i * x1r))
+                              + (e2r * x2i + e2i * x2r)) + (e3r * x3i + e3i * x3r)
+        for k in range(n_s):
+            psi[0, i0, k] = t[0, 0, k]
+            psi[1, i0, k] = t[1, 0, k]
+            psi[0, i1, k] = t[0, 1, k]
+            psi[1, i1, k] = t[1, 1, k]
+            psi[0, i2, k] = t[0, 2, k]
+            psi[1, i2, k] = t[1, 2, k]
+            psi[0, i3, k] = t[0, 3, k]
+            psi[1, i3, k] = t[1, 3, k]
 
 
 @_rows
@@ -138,17 +120,13 @@ def _copy_row(dst, src):
 
 
 @_jit
-def _permute(x, perm, dag, scratch):
-    """x <- x[perm] (dag: the inverse, x[perm] <- x) in place, cycle by cycle: each moved
-    row is copied once (fixed rows, half of a CNOT's, not at all); scratch [>= 2^n, N]."""
+def _permute(x, perm, inverse, dag, tmp):
+    """x <- x[perm] (dag: the inverse, x[perm] <- x, i.e. x <- x[inverse]) in place, cycle
+    by cycle: each moved row is copied once (fixed rows, half of a CNOT's, not at all);
+    tmp [N] scratch."""
     d = x.shape[0]
-    p = perm
-    if dag:
-        p = np.empty(d, np.int64)
-        for i in range(d):
-            p[perm[i]] = i
+    p = inverse if dag else perm
     done = np.zeros(d, np.bool_)
-    tmp = scratch[0]
     for i in range(d):
         if done[i] or p[i] == i:
             continue
@@ -165,70 +143,69 @@ def _permute(x, perm, dag, scratch):
 
 
 @_jit
-def _apply(re, im, n, op, t2r, t2i, t4r, t4i, perms, dag, scratch):
-    """One op of the program on the state (its adjoint if `dag`)."""
+def _apply(psi, n, op, t2, t4, perms, inverses, dag, scratch):
+    """One op of the program on the state psi [2, 2^n, N] (its adjoint if `dag`);
+    scratch [2, 4, N]."""
     kind, qa, qb, t = op[0], op[1], op[2], op[3]
     if kind == U2:
-        _u2(re, im, n, qa, t2r[t], t2i[t], dag)
+        _u2(psi, n, qa, t2[t], dag, scratch)
     elif kind == U4:
-        _u4(re, im, n, qa, qb, t4r[t], t4i[t], dag, scratch[:4], scratch[4:8])
+        _u4(psi, n, qa, qb, t4[t], dag, scratch)
     else:
-        _permute(re, perms[t], dag, scratch)
-        _permute(im, perms[t], dag, scratch)
+        _permute(psi[0], perms[t], inverses[t], dag, scratch[0, 0])
+        _permute(psi[1], perms[t], inverses[t], dag, scratch[0, 0])
 
 
 @_rows
-def _outer2_block(g0r, g0i, g1r, g1i, lr, li, p0r, p0i, p1r, p1i):
-    """g_c += sum over the s rows of conj(l) p_c per sample, c = 0, 1; l, p [s, N], g [N]."""
-    for j in range(lr.shape[0]):
-        for k in range(lr.shape[1]):
-            a, b = lr[j, k], li[j, k]
-            g0r[k] += a * p0r[j, k] + b * p0i[j, k]
-            g0i[k] += a * p0i[j, k] - b * p0r[j, k]
-            g1r[k] += a * p1r[j, k] + b * p1i[j, k]
-            g1i[k] += a * p1i[j, k] - b * p1r[j, k]
+def _accumulate(g, lam, a, psi, c, r, col):
+    """g[:, r, col] += conj(lam[a]) psi[c] per sample (re, im): one entry of a cotangent
+    (a loop with two stores: more in one loop and LLVM leaves it scalar)."""
+    for k in range(psi.shape[2]):
+        lr, li, pr, pi = lam[0, a, k], lam[1, a, k], psi[0, c, k], psi[1, c, k]
+        g[0, r, col, k] += lr * pr + li * pi
+        g[1, r, col, k] += lr * pi - li * pr
 
 
 @_rows
-def _outer4(g0r, g0i, g1r, g1i, g2r, g2i, g3r, g3i, lr, li,
-            p0r, p0i, p1r, p1i, p2r, p2i, p3r, p3i):
-    """g_c += conj(l) p_c per sample for c = 0..3 (one row of a 4x4 op's cotangent)."""
-    for k in range(lr.shape[0]):
-        a, b = lr[k], li[k]
-        g0r[k] += a * p0r[k] + b * p0i[k]
-        g0i[k] += a * p0i[k] - b * p0r[k]
-        g1r[k] += a * p1r[k] + b * p1i[k]
-        g1i[k] += a * p1i[k] - b * p1r[k]
-        g2r[k] += a * p2r[k] + b * p2i[k]
-        g2i[k] += a * p2i[k] - b * p2r[k]
-        g3r[k] += a * p3r[k] + b * p3i[k]
-        g3i[k] += a * p3i[k] - b * p3r[k]
+def _u2_cotangent(lam, psi, n, q, g):
+    """g[r, c] += sum over the other qubits of conj(lambda)[r] psi[c] per sample, for a
+    2x2 op on qubit q; lam, psi [2, 2^n, N], g [2, 2, 2, N]."""
+    s = 1 << (n - 1 - q)
+    for h in range(0, psi.shape[1], 2 * s):
+        for j in range(h, h + s):
+            for r in range(2):
+                a = j + r * s
+                for k in range(psi.shape[2]):
+                    lr, li = lam[0, a, k], lam[1, a, k]
+                    p0r, p0i, p1r, p1i = psi[0, j, k], psi[1, j, k], psi[0, j + s, k], \
+                        psi[1, j + s, k]
+                    g[0, r, 0, k] += lr * p0r + li * p0i
+                    g[1, r, 0, k] += lr * p0i - li * p0r
+                    g[0, r, 1, k] += lr * p1r + li * p1i
+                    g[1, r, 1, k] += lr * p1i - li * p1r
 
 
 @_jit
-def _cotangent(lr, li, pr, pi, n, op, g2r, g2i, g4r, g4i):
+def _u4_cotangent(lam, psi, n, qa, qb, g):
+    """As _u2_cotangent for a 4x4 op on qubits (qa, qb); g [2, 4, 4, N]."""
+    sa, sb = 1 << (n - 1 - qa), 1 << (n - 1 - qb)
+    for i in range(psi.shape[1]):
+        if i & sa or i & sb:
+            continue
+        rows = (i, i | sb, i | sa, i | sa | sb)
+        for r in range(4):
+            for c in range(4):
+                _accumulate(g, lam, rows[r], psi, rows[c], r, c)
+
+
+@_jit
+def _cotangent(lam, psi, n, op, g2, g4):
     """Add conj(lambda)[r] psi[c], over the op's other qubits, into its cotangent."""
     kind, qa, qb, t = op[0], op[1], op[2], op[3]
-    d = lr.shape[0]
     if kind == U2:
-        s = 1 << (n - 1 - qa)
-        gr, gi = g2r[t], g2i[t]
-        for h in range(0, d, 2 * s):
-            p0r, p0i, p1r, p1i = pr[h:h + s], pi[h:h + s], pr[h + s:h + 2 * s], pi[h + s:h + 2 * s]
-            for r in range(2):
-                a = h + r * s
-                _outer2_block(gr[r, 0], gi[r, 0], gr[r, 1], gi[r, 1], lr[a:a + s], li[a:a + s],
-                              p0r, p0i, p1r, p1i)
+        _u2_cotangent(lam, psi, n, qa, g2[t])
     elif kind == U4:
-        groups = _quads(d, n, qa, qb)
-        gr, gi = g4r[t], g4i[t]
-        for k in range(groups.shape[0]):
-            i0, i1, i2, i3 = groups[k, 0], groups[k, 1], groups[k, 2], groups[k, 3]
-            for r in range(4):
-                a = groups[k, r]
-                _outer4(gr[r, 0], gi[r, 0], gr[r, 1], gi[r, 1], gr[r, 2], gi[r, 2], gr[r, 3],
-                        gi[r, 3], lr[a], li[a], pr[i0], pi[i0], pr[i1], pi[i1], pr[i2],
-                        pi[i2], pr[i3], pi[i3])
+        _u4_cotangent(lam, psi, n, qa, qb, g4[t])
 
 
 @_jit
@@ -255,41 +232,37 @@ def _axpy_rows(y, a, x):
 
 
 @_jit
-def forward(program, n, perms, t2r, t2i, t4r, t4i, signs, re, im, readouts):
-    """Run every sample from |0...0>: final states into re, im [2^n, N] and readouts
+def forward(program, n, perms, inverses, t2, t4, signs, psi, readouts):
+    """Run every sample from |0...0>: final states into psi [2, 2^n, N] and readouts
     [R, N] = sum_i signs[i, r] |psi_i|^2."""
-    d, n_s = re.shape
-    scratch = np.empty((max(d, 8), n_s), re.dtype)
-    re[:] = 0.0
-    im[:] = 0.0
-    re[0, :] = 1.0
+    scratch = np.empty((2, 4, psi.shape[2]), psi.dtype)
+    psi[:] = 0.0
+    psi[0, 0, :] = 1.0
     for o in range(program.shape[0]):
-        _apply(re, im, n, program[o], t2r, t2i, t4r, t4i, perms, False, scratch)
-    _probs_readouts(re, im, signs, readouts)
+        _apply(psi, n, program[o], t2, t4, perms, inverses, False, scratch)
+    _probs_readouts(psi[0], psi[1], signs, readouts)
 
 
 @_jit
-def backward(program, n, perms, t2r, t2i, t4r, t4i, signs, psi_re, psi_im, ct,
-             g2r, g2i, g4r, g4i):
-    """The adjoint sweep from the final states psi [2^n, N] and the readouts' cotangent
-    ct [R, N]; the matrices' cotangents are added into g2*, g4* (zeros on entry)."""
-    d, n_s = psi_re.shape
-    scratch = np.empty((max(d, 8), n_s), psi_re.dtype)
-    pr, pi = psi_re.copy(), psi_im.copy()
-    lr = np.empty_like(pr)
-    li = np.empty_like(pi)
-    w = np.empty(n_s, pr.dtype)
+def backward(program, n, perms, inverses, t2, t4, signs, psi_out, ct, g2, g4):
+    """The adjoint sweep from the final states psi_out [2, 2^n, N] and the readouts'
+    cotangent ct [R, N]; the matrices' cotangents are added into g2, g4 (zeros on entry)."""
+    d, n_s = psi_out.shape[1], psi_out.shape[2]
+    scratch = np.empty((2, 4, n_s), psi_out.dtype)
+    psi = psi_out.copy()
+    lam = np.empty_like(psi)
+    w = np.empty(n_s, psi.dtype)
     for i in range(d):
         w[:] = 0.0
         for r in range(signs.shape[1]):
             _axpy_rows(w, signs[i, r], ct[r])
-        _times_rows(lr[i], w, pr[i])
-        _times_rows(li[i], w, pi[i])
+        _times_rows(lam[0, i], w, psi[0, i])
+        _times_rows(lam[1, i], w, psi[1, i])
     for o in range(program.shape[0] - 1, -1, -1):
         op = program[o]
-        _apply(pr, pi, n, op, t2r, t2i, t4r, t4i, perms, True, scratch)
-        _cotangent(lr, li, pr, pi, n, op, g2r, g2i, g4r, g4i)
-        _apply(lr, li, n, op, t2r, t2i, t4r, t4i, perms, True, scratch)
+        _apply(psi, n, op, t2, t4, perms, inverses, True, scratch)
+        _cotangent(lam, psi, n, op, g2, g4)
+        _apply(lam, n, op, t2, t4, perms, inverses, True, scratch)
 
 
 @_rows
@@ -334,13 +307,14 @@ def _gate_left(ar, ai, br, bi, cr, ci, dr, di, p, b, c, s, pc, ps, transpose):
 
 
 @_jit
-def build_u2(members, gb, gp, trig, t2r, t2i, ops):
+def build_u2(members, gb, gp, trig, t2, ops):
     """The matrix per sample of each 2x2 op t in `ops`, the product of its member gates
     (member 0 first): members [N2, K] (rows of the angle table, -1 pads), gb [N2, K] the
     gates' phase multipliers, gp [N2, K] their Pauli (0, 1, 2); trig [4, A, N] = cos, sin
-    of (a th / 2) and cos, sin of (b th) per angle row; into t2r, t2i [N2, 2, 2, N]."""
+    of (a th / 2) and cos, sin of (b th) per angle row; into t2 [N2, 2, 2, 2, N] (op, re/im,
+    row, col, sample)."""
     for t in ops:
-        ur, ui = t2r[t], t2i[t]
+        ur, ui = t2[t, 0], t2[t, 1]
         ur[:] = 0.0
         ui[:] = 0.0
         ur[0, 0] = 1.0
@@ -394,14 +368,14 @@ def _gate_grad(dth, w0r, w0i, w1r, w1i, w2r, w2i, w3r, w3i,
 
 
 @_jit
-def grad_u2(members, ga, gb, gp, trig, g2r, g2i, dtheta, ops):
-    """d(loss)/d(theta) [A, N] added from the cotangents G [N2, 2, 2, N] of the 2x2 ops in
+def grad_u2(members, ga, gb, gp, trig, g2, dtheta, ops):
+    """d(loss)/d(theta) [A, N] added from the cotangents G [N2, 2, 2, 2, N] of the 2x2 ops in
     `ops` (the sweep's sum of conj(lambda) psi^T; trig as in build_u2). For member j of
     U = G_K ... G_1 with S the gates after it and P those before: 2 Re sum (S^T G P^T) * G_j'
     (JAX's unconjugated cotangent pairing); W = S^T G runs from G down the members."""
     kmax, n_s = members.shape[1], trig.shape[2]
-    pre = np.empty((kmax, 2, 2, 2, n_s), g2r.dtype)  # [j, re/im, 2, 2, N]: P_j
-    w = np.empty((2, 2, 2, n_s), g2r.dtype)
+    pre = np.empty((kmax, 2, 2, 2, n_s), g2.dtype)  # [j, re/im, 2, 2, N]: P_j
+    w = np.empty((2, 2, 2, n_s), g2.dtype)
     for t in ops:
         m = 0
         for j in range(kmax):
@@ -420,8 +394,7 @@ def grad_u2(members, ga, gb, gp, trig, g2r, g2i, dtheta, ops):
                            q[1, 1, 0], q[0, 1, 1], q[1, 1, 1], gp[t, j - 1], gb[t, j - 1],
                            trig[0, r], trig[1, r], trig[2, r], trig[3, r], False)
             m += 1
-        w[0] = g2r[t]
-        w[1] = g2i[t]
+        w[:] = g2[t]
         for j in range(m - 1, -1, -1):
             r = members[t, j]
             q = pre[j]
@@ -433,3 +406,4 @@ def grad_u2(members, ga, gb, gp, trig, g2r, g2i, dtheta, ops):
             _gate_left(w[0, 0, 0], w[1, 0, 0], w[0, 0, 1], w[1, 0, 1], w[0, 1, 0],
                        w[1, 1, 0], w[0, 1, 1], w[1, 1, 1], gp[t, j], gb[t, j],
                        trig[0, r], trig[1, r], trig[2, r], trig[3, r], True)
+
