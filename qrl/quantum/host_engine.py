@@ -246,5 +246,4 @@ def host_readouts(circuit: Circuit, dtype, fuse: bool = True) -> Callable:
     def run(inputs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:
         return readouts(*_tables(hp, inputs, weights, dtype))
 
-    run.core = readouts  # (theta_s, theta_h, t4) -> readouts: the tables' consumer, for benchmarks
     return run
