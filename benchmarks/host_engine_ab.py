@@ -41,9 +41,12 @@ def old_engine(rev: str, folder: Path):
         for other in _FILES:
             text = text.replace(f"from qrl.quantum import {other} as", f"import old_{other} as")
             text = text.replace(f"from qrl.quantum.{other} import", f"from old_{other} import")
-        if name == "host_engine":
-            text = text.replace("name, address = handler(kind, real)",
-                                "name, address = handler(kind, real)\n    name = 'old_' + name")
+        if name == "host_engine":  # other FFI target names, or XLA would run the new ones
+            call = "name, address = handler(kind, real)"
+            if call not in text:
+                raise ValueError(f"{rev}'s host_engine.py registers its targets in another "
+                                 "way: rename them by hand to compare")
+            text = text.replace(call, f"{call}\n    name = 'old_' + name")
         (folder / f"old_{name}.py").write_text(text)
     sys.path.insert(0, str(folder))
     return importlib.import_module("old_host_engine")
@@ -73,6 +76,9 @@ def main(argv: list[str] | None = None) -> None:
         except subprocess.CalledProcessError as e:
             print(f"error: cannot read the host engine at {args.rev!r}: {e.stderr.strip()}",
                   file=sys.stderr)
+            raise SystemExit(2) from None
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
             raise SystemExit(2) from None
         engines = {"old": old.host_readouts(circuit, jnp.complex64),
                    "new": host_engine.host_readouts(circuit, jnp.complex64)}

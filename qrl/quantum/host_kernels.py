@@ -36,10 +36,9 @@ import numpy as np
 U2, U4, PERM = 0, 1, 2
 
 _jit = nb.njit(cache=True, nogil=True)
-_rows = _jit  # the leaf loops (once with fastmath={"contract"}: see the module docstring)
 
 
-@_rows
+@_jit
 def _u2(psi, n, q, m, dag, t):
     """psi [2, 2^n, N] <- M (or M^dagger) on qubit q, in place; m [2, 2, 2, N] (re/im, row,
     col), t [2, 2, N] scratch. The amplitudes with qubit q at 0 come in runs of
@@ -75,7 +74,7 @@ def _u2(psi, n, q, m, dag, t):
                 psi[1, j + s, k] = t[1, 1, k]
 
 
-@_rows
+@_jit
 def _u4(psi, n, qa, qb, m, dag, t):
     """psi [2, 2^n, N] <- M (or M^dagger) on qubits (qa, qb), qa the high bit, in place;
     m [2, 4, 4, N], t [2, 4, N] scratch. Each output row is summed in the order of a running
@@ -113,19 +112,17 @@ def _u4(psi, n, qa, qb, m, dag, t):
             psi[1, i3, k] = t[1, 3, k]
 
 
-@_rows
+@_jit
 def _copy_row(dst, src):
     for k in range(dst.shape[0]):
         dst[k] = src[k]
 
 
 @_jit
-def _permute(x, perm, inverse, dag, tmp):
-    """x <- x[perm] (dag: the inverse, x[perm] <- x, i.e. x <- x[inverse]) in place, cycle
-    by cycle: each moved row is copied once (fixed rows, half of a CNOT's, not at all);
-    tmp [N] scratch."""
+def _permute(x, p, tmp):
+    """x <- x[p] in place, cycle by cycle: each moved row is copied once (fixed rows, half
+    of a CNOT's, not at all); tmp [N] scratch."""
     d = x.shape[0]
-    p = inverse if dag else perm
     done = np.zeros(d, np.bool_)
     for i in range(d):
         if done[i] or p[i] == i:
@@ -152,21 +149,22 @@ def _apply(psi, n, op, t2, t4, perms, inverses, dag, scratch):
     elif kind == U4:
         _u4(psi, n, qa, qb, t4[t], dag, scratch)
     else:
-        _permute(psi[0], perms[t], inverses[t], dag, scratch[0, 0])
-        _permute(psi[1], perms[t], inverses[t], dag, scratch[0, 0])
+        p = inverses[t] if dag else perms[t]
+        _permute(psi[0], p, scratch[0, 0])
+        _permute(psi[1], p, scratch[0, 0])
 
 
-@_rows
+@_jit
 def _accumulate(g, lam, a, psi, c, r, col):
     """g[:, r, col] += conj(lam[a]) psi[c] per sample (re, im): one entry of a cotangent
-    (a loop with two stores: more in one loop and LLVM leaves it scalar)."""
+    (two stores per loop: a loop storing all eight entries of a row stayed scalar)."""
     for k in range(psi.shape[2]):
         lr, li, pr, pi = lam[0, a, k], lam[1, a, k], psi[0, c, k], psi[1, c, k]
         g[0, r, col, k] += lr * pr + li * pi
         g[1, r, col, k] += lr * pi - li * pr
 
 
-@_rows
+@_jit
 def _u2_cotangent(lam, psi, n, q, g):
     """g[r, c] += sum over the other qubits of conj(lambda)[r] psi[c] per sample, for a
     2x2 op on qubit q; lam, psi [2, 2^n, N], g [2, 2, 2, N]."""
@@ -219,13 +217,13 @@ def _probs_readouts(re, im, signs, out):
             _axpy_rows(out[r], signs[i, r], p)
 
 
-@_rows
+@_jit
 def _square_rows(p, xr, xi):
     for k in range(p.shape[0]):
         p[k] = xr[k] * xr[k] + xi[k] * xi[k]
 
 
-@_rows
+@_jit
 def _axpy_rows(y, a, x):
     for k in range(y.shape[0]):
         y[k] += a * x[k]
@@ -265,13 +263,13 @@ def backward(program, n, perms, inverses, t2, t4, signs, psi_out, ct, g2, g4):
         _apply(lam, n, op, t2, t4, perms, inverses, True, scratch)
 
 
-@_rows
+@_jit
 def _times_rows(out, a, x):
     for k in range(out.shape[0]):
         out[k] = a[k] * x[k]
 
 
-@_rows
+@_jit
 def _gate_left(ar, ai, br, bi, cr, ci, dr, di, p, b, c, s, pc, ps, transpose):
     """u <- G u per sample, u = [[a, b], [c, d]] as re/im rows [N], for the gate
     G = e^{i b th} [c I - i s P] (P = X, Y, Z for p = 0, 1, 2; c, s = cos, sin(a th / 2)
@@ -328,7 +326,7 @@ def build_u2(members, gb, gp, trig, t2, ops):
                        trig[2, row], trig[3, row], False)
 
 
-@_rows
+@_jit
 def _gate_grad(dth, w0r, w0i, w1r, w1i, w2r, w2i, w3r, w3i,
                p0r, p0i, p1r, p1i, p2r, p2i, p3r, p3i, p, a, b, c, s, pc, ps):
     """dth += 2 Re sum_ab (W P^T)_ab G'_ab per sample: W, P 2x2 as re/im rows (entries
