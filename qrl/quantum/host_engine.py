@@ -1,14 +1,15 @@
 """The "host" engine: small circuits simulated by compiled CPU loops (host_kernels.py).
 
 XLA's CPU code for a few-qubit circuit is a long tail of tiny kernels (issue 15: ~100 us
-per sample per gradient for a 32-amplitude state). Here JAX only gathers the angles and
-builds the 4x4 pair ops' matrices (fusion.py; layers with other gates than single-qubit
-ones and CNOTs, e.g. the QCNN), and the rest of the forward and the whole adjoint sweep
-run as two numba-compiled XLA FFI handlers (host_ffi.py) with the batch on the vector
-lanes: the layers of single-qubit gates and CNOTs become 2x2 ops (merged per qubit) and
-amplitude permutations (qubitwise.py), their matrices built on the host from cos/sin of
-the angles, and the backward pass returns d/d(angle) of those gates directly and the 4x4
-matrices' cotangents, which JAX's reverse mode carries on to the inputs and weights.
+per sample per gradient for a 32-amplitude state). Here JAX only gathers the gates' angles
+(per sample for layers that read inputs, once per problem for weight-only layers) and takes
+their cos/sin; the rest runs as two numba-compiled XLA FFI handlers (host_ffi.py) with the
+batch on the vector lanes: the layers of single-qubit gates and CNOTs become 2x2 ops
+(merged per qubit) and amplitude permutations (qubitwise.py), the other layers fused 4x4
+pair ops (fusion.py: e.g. the QCNN's), every op's matrix built on the host from its gates'
+cos/sin (a weight-only op's once per problem), and the backward pass returns d/d(angle) of
+every gate directly. Building the QCNN's 4x4 matrices in XLA had cost ~0.5 ms of a 3-seed
+MinAtar C5Q update (~10%) and a third of its compiled program.
 
 CPU only. It holds, per sample, the final state for the backward pass (2 x 2^n reals) and
 the gates' cos/sin; the sweep holds two states per sample plus each op's matrices for the
@@ -29,7 +30,6 @@ import numpy as np
 from qrl.quantum.circuit import Circuit
 from qrl.quantum.qubitwise import _PAULI, compile_layer
 from qrl.quantum.simulate import layer_angle, make_plan, readout_signs
-from qrl.quantum.unitary import op_matrices
 
 U2, U4, PERM = 0, 1, 2  # host_kernels' op kinds (not imported: that module loads numba)
 _PAULIS = np.stack([_PAULI[k] for k in "xyz"]).astype(complex)  # host_kernels' ids 0, 1, 2
@@ -39,13 +39,14 @@ _PAULIS = np.stack([_PAULI[k] for k in "xyz"]).astype(complex)  # host_kernels' 
 class HostLayer:
     """One layer: the size of its ops' matrices and whether it reads inputs."""
 
-    k: int                 # 2 (qubitwise ops, built on the host) or 4 (fused pair ops)
+    k: int                 # 2 (qubitwise ops) or 4 (fused pair ops)
     sample: bool           # reads inputs: one set of matrices per sample
 
 
 @dataclass(frozen=True, eq=False)
 class HostPlan:
-    """A circuit as a static program of ops over two matrix tables and permutations."""
+    """A circuit as a static program of ops over two matrix tables and permutations; each
+    op's matrix is the product of member gates whose angles are rows of one angle table."""
 
     n_qubits: int
     n_inputs: int
@@ -58,6 +59,10 @@ class HostPlan:
     gate_a: np.ndarray   # [N2, K] angle multiplier of each member gate
     gate_b: np.ndarray   # [N2, K] phase multiplier
     gate_p: np.ndarray   # [N2, K] Pauli: 0, 1, 2 for X, Y, Z
+    members4: np.ndarray  # [N4, K4] each 4x4 op's gates: angle rows, -2 constant, -1 pads
+    gens4: np.ndarray     # [N4, K4, 4, 4] complex: Pauli string (or constant) in the frame
+    gate_a4: np.ndarray   # [N4, K4]
+    gate_b4: np.ndarray   # [N4, K4]
     sample_rows: int     # angle rows [0, sample_rows) are per sample, the rest shared
 
 
@@ -66,11 +71,12 @@ def make_host_plan(circuit: Circuit, fuse: bool = True) -> HostPlan:
     single-qubit gates and CNOTs, fused 4x4 pair ops for the others."""
     n = max(circuit.n_qubits, 2)
     plan = make_plan(circuit, fuse)
-    layers, rows, perms, u_rows = [], [], [], []
+    layers, rows, perms, u_rows, u4_rows = [], [], [], [], []
     counts = {U2: 0, U4: 0}
     n_rows = {True: 0, False: 0}  # angle rows of per-sample and of shared (weight) layers
     for layer, lp in zip(circuit.layers, plan.layers, strict=True):
         ql = compile_layer(layer, n) if circuit.n_qubits >= 2 else None
+        sample = lp.reads_inputs(circuit.n_inputs)
         if ql is not None:
             kind = U2
             kinds = [kind if kd == "u" else PERM for kd in ql.kinds]
@@ -94,86 +100,115 @@ def make_host_plan(circuit: Circuit, fuse: bool = True) -> HostPlan:
                 counts[kd] += 1
                 if kd == U2:
                     gates = [int(g) for g in ql.members[u] if g < len(ql.a)]
-                    sample = lp.reads_inputs(circuit.n_inputs)
                     u_rows.append([(sample, n_rows[sample] + g, ql.a[g], ql.b[g],
                                     int(np.argmax(np.abs(ql.pauli[g] - _PAULIS).sum((1, 2)) == 0)))
                                    for g in gates])
                     u += 1
-            if kind == U2:
-                n_rows[lp.reads_inputs(circuit.n_inputs)] += lp.slots.shape[1]
-        layers.append(HostLayer(2 if kind == U2 else 4, lp.reads_inputs(circuit.n_inputs)))
+                else:
+                    f = lp.fused
+                    u4_rows.append([(sample, None if f.constant[g] else
+                                     n_rows[sample] + int(f.angle_index[g]), f.a[g], f.b[g],
+                                     f.generator[g])
+                                    for g in f.members[o] if g < len(f.a)])
+            n_rows[sample] += lp.slots.shape[1]
+        layers.append(HostLayer(2 if kind == U2 else 4, sample))
     program = np.asarray(rows, np.int64).reshape(-1, 4)
     perm_arr = (np.stack(perms) if perms else np.zeros((0, 2**n))).astype(np.int64)
+
+    def row_of(sample: bool, row: int | None) -> int:
+        if row is None:
+            return -2
+        return row if sample else n_rows[True] + row  # shared rows after the others
+
     width = max([len(r) for r in u_rows], default=1)
     members = np.full((len(u_rows), width), -1, np.int64)
     ga, gb = np.zeros(members.shape), np.zeros(members.shape)
     gp = np.zeros(members.shape, np.int64)
     for t, r in enumerate(u_rows):
         for j, (sample, row, a, b, p) in enumerate(r):
-            row = row if sample else n_rows[True] + row  # shared rows after the others
-            members[t, j], ga[t, j], gb[t, j], gp[t, j] = row, a, b, p
+            members[t, j], ga[t, j], gb[t, j], gp[t, j] = row_of(sample, row), a, b, p
+    width4 = max([len(r) for r in u4_rows], default=1)
+    members4 = np.full((len(u4_rows), width4), -1, np.int64)
+    ga4, gb4 = np.zeros(members4.shape), np.zeros(members4.shape)
+    gens4 = np.broadcast_to(np.eye(4, dtype=complex), (*members4.shape, 4, 4)).copy()  # pads
+    for t, r in enumerate(u4_rows):
+        for j, (sample, row, a, b, gen) in enumerate(r):
+            members4[t, j], ga4[t, j], gb4[t, j] = row_of(sample, row), a, b
+            gens4[t, j] = gen
     return HostPlan(n, circuit.n_inputs, tuple(layers), plan.layers, program, perm_arr,
-                    readout_signs(n, circuit.readouts), members, ga, gb, gp, n_rows[True])
+                    readout_signs(n, circuit.readouts), members, ga, gb, gp, members4,
+                    gens4, ga4, gb4, n_rows[True])
 
 
-def _tables(hp: HostPlan, inputs: jnp.ndarray, weights: jnp.ndarray, dtype):
-    """The 2x2 layers' angles, per sample [As, B] and shared [Ah] (their matrices are built
-    on the host), and the 4x4 ops' matrices [N4, 4, 4, B], complex, batch-minor (a shared
-    layer's broadcast over the batch: its cotangent is summed by the broadcast's VJP)."""
+def _angle_tables(hp: HostPlan, inputs: jnp.ndarray, weights: jnp.ndarray, real):
+    """The gates' angles, per sample [As, B] and shared [Ah] (every matrix is built on the
+    host from them)."""
     batch = inputs.shape[0]
-    real = jnp.zeros((), dtype).real.dtype
-    sample, shared, mats = [], [], []
+    sample, shared = [], []
     for hl, lp in zip(hp.layers, hp.plans, strict=True):
-        if hl.k == 2:
-            if hl.sample:
-                a = jax.vmap(lambda i, lp=lp: layer_angle(lp, hp.n_inputs, i, weights))(inputs)
-                sample.append(a.reshape(batch, -1).T)
-            else:
-                shared.append(layer_angle(lp, hp.n_inputs, None, weights).reshape(-1))
+        if lp.slots.size == 0:
             continue
-        # elementwise 4x4 products (unitary.op_matrices): XLA:CPU's batched dots of 4x4
-        # matrices cost ~145 of a CartPole forward's ~300 us outside the handler
-        build = lambda a, lp=lp: op_matrices(lp.fused, a, dtype)  # noqa: E731
         if hl.sample:
-            ang = jax.vmap(lambda i, lp=lp: layer_angle(lp, hp.n_inputs, i, weights))(inputs)
-            m = jax.vmap(jax.vmap(build))(ang).reshape(batch, -1, 4, 4)  # [B, R*O, 4, 4]
-            mats.append(jnp.moveaxis(m, 0, -1))
+            a = jax.vmap(lambda i, lp=lp: layer_angle(lp, hp.n_inputs, i, weights))(inputs)
+            sample.append(a.reshape(batch, -1).T)
         else:
-            m = jax.vmap(build)(layer_angle(lp, hp.n_inputs, None, weights)).reshape(-1, 4, 4)
-            mats.append(jnp.broadcast_to(m[..., None], (*m.shape, batch)))
+            shared.append(layer_angle(lp, hp.n_inputs, None, weights).reshape(-1))
     theta_s = jnp.concatenate(sample, 0) if sample else jnp.zeros((0, batch), real)
     theta_h = jnp.concatenate(shared, 0) if shared else jnp.zeros((0,), real)
-    t4 = jnp.concatenate(mats, 0) if mats else jnp.zeros((0, 4, 4, batch), dtype)
-    return theta_s.astype(real), theta_h.astype(real), t4
+    return theta_s.astype(real), theta_h.astype(real)
 
 
 def _row_multipliers(hp: HostPlan, which: int) -> np.ndarray:
     """Per angle row: a / 2 (which=0) or b (which=1) of the gate reading it."""
-    n_rows = int(hp.members.max(initial=-1)) + 1
+    n_rows = max(int(hp.members.max(initial=-1)), int(hp.members4.max(initial=-1))) + 1
     out = np.zeros(n_rows)
-    vals = hp.gate_a / 2 if which == 0 else hp.gate_b
-    ok = hp.members >= 0
-    out[hp.members[ok]] = vals[ok]
+    for members, a, b in ((hp.members, hp.gate_a, hp.gate_b),
+                          (hp.members4, hp.gate_a4, hp.gate_b4)):
+        vals = a / 2 if which == 0 else b
+        ok = members >= 0
+        out[members[ok]] = vals[ok]
     return out
 
 
-def shared_ops(hp: HostPlan) -> np.ndarray:
-    """[N2] 1 where a 2x2 op reads only shared (weight) angle rows: its matrix is the same
-    for every sample of a problem, so the handlers build it, and take its angle
-    gradients, once per problem."""
-    return np.asarray([bool((r[r >= 0] >= hp.sample_rows).all()) for r in hp.members],
+def _shared(members: np.ndarray, sample_rows: int) -> np.ndarray:
+    """[N] 1 where an op reads only shared (weight) angle rows (or none)."""
+    return np.asarray([bool((r[r >= 0] >= sample_rows).all()) for r in members],
                       np.int64).reshape(-1)
+
+
+def shared_ops(hp: HostPlan) -> tuple[np.ndarray, np.ndarray]:
+    """[N2], [N4]: 1 where a 2x2 (4x4) op reads only shared (weight) angle rows: its matrix
+    is the same for every sample of a problem, so the handlers build it, and take its
+    angle gradients, once per problem."""
+    return _shared(hp.members, hp.sample_rows), _shared(hp.members4, hp.sample_rows)
+
+
+def monomial(mats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """[..., 4, 4] matrices with one nonzero per row (Pauli strings, CNOT, CZ) as the column
+    of each row's entry [..., 4] and its value [..., 2, 4] (re, im)."""
+    nonzero = np.abs(mats) > 1e-12
+    if not (nonzero.sum(-1) == 1).all():
+        raise ValueError("host engine: a fused gate's matrix is not monomial (one entry "
+                         "per row); use --engine pairs for this circuit")
+    cols = nonzero.argmax(-1)
+    v = np.take_along_axis(mats, cols[..., None], -1)[..., 0]
+    return cols, np.stack([v.real, v.imag], axis=-2)
 
 
 def static_operands(hp: HostPlan, real) -> tuple[np.ndarray, np.ndarray]:
     """The plan as the handlers' two static operands (host_ffi's layout)."""
     n2, kmax = hp.members.shape
+    n4, k4 = hp.members4.shape
+    sh2, sh4 = shared_ops(hp)
     ints = np.concatenate([
-        [hp.n_qubits, hp.program.shape[0], hp.perms.shape[0], n2, kmax],
+        [hp.n_qubits, hp.program.shape[0], hp.perms.shape[0], n2, kmax, n4, k4],
         hp.program.reshape(-1), hp.perms.reshape(-1), hp.members.reshape(-1),
-        hp.gate_p.reshape(-1), shared_ops(hp)]).astype(np.int32)
+        hp.gate_p.reshape(-1), sh2, hp.members4.reshape(-1),
+        monomial(hp.gens4)[0].reshape(-1), sh4]).astype(np.int32)
+    cols, vals = monomial(hp.gens4)
     reals = np.concatenate([hp.signs.reshape(-1), hp.gate_a.reshape(-1),
-                            hp.gate_b.reshape(-1)]).astype(real)
+                            hp.gate_b.reshape(-1), vals.reshape(-1),
+                            hp.gate_a4.reshape(-1), hp.gate_b4.reshape(-1)]).astype(real)
     return ints, reals
 
 
@@ -213,37 +248,31 @@ def host_readouts(circuit: Circuit, dtype, fuse: bool = True) -> Callable:
 
     fwd_name, bwd_name = _target("forward", real), _target("backward", real)
 
-    def split(t4: jnp.ndarray) -> jnp.ndarray:
-        return jnp.stack([jnp.real(t4), jnp.imag(t4)]).astype(real)
-
     @jax.custom_vjp
-    def readouts(theta_s, theta_h, t4):
-        return _fwd(theta_s, theta_h, t4)[0]
+    def readouts(theta_s, theta_h):
+        return _fwd(theta_s, theta_h)[0]
 
-    def _fwd(theta_s, theta_h, t4):
+    def _fwd(theta_s, theta_h):
         batch = theta_s.shape[-1]
-        shared = trig(theta_h[:, None], slice(n_s, None))  # once, then broadcast
-        trig_all = jnp.concatenate([trig(theta_s, slice(0, n_s)), jnp.broadcast_to(
-            shared, (*shared.shape[:2], batch))], axis=1)
-        t4r = split(t4)
+        trig_s, trig_h = trig(theta_s, slice(0, n_s)), trig(theta_h[:, None], slice(n_s, None))
         out, psi = jax.ffi.ffi_call(
             fwd_name, (jax.ShapeDtypeStruct((batch, n_r), real),
                        jax.ShapeDtypeStruct((2, d, batch), real)),
-            vmap_method="broadcast_all")(ints, reals, trig_all, t4r)
-        return out, (trig_all, t4r, psi)
+            vmap_method="broadcast_all")(ints, reals, trig_s, trig_h[..., 0])
+        return out, (trig_s, trig_h, psi)
 
     def _bwd(res, ct):
-        trig_all, t4r, psi = res
-        dtheta, g4 = jax.ffi.ffi_call(
-            bwd_name, (jax.ShapeDtypeStruct(trig_all.shape[1:], real),
-                       jax.ShapeDtypeStruct(t4r.shape, real)),
-            vmap_method="broadcast_all")(ints, reals, trig_all, t4r, psi, ct.astype(real))
-        return (dtheta[:n_s], dtheta[n_s:].sum(-1),
-                (2 * jax.lax.complex(g4[0], g4[1])).astype(dtype))
+        trig_s, trig_h, psi = res
+        dtheta_s, dtheta_h = jax.ffi.ffi_call(
+            bwd_name, (jax.ShapeDtypeStruct(trig_s.shape[1:], real),
+                       jax.ShapeDtypeStruct(trig_h.shape[1:2], real)),
+            vmap_method="broadcast_all")(ints, reals, trig_s, trig_h[..., 0], psi,
+                                         ct.astype(real))
+        return dtheta_s, dtheta_h
 
     readouts.defvjp(_fwd, _bwd)
 
     def run(inputs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:
-        return readouts(*_tables(hp, inputs, weights, dtype))
+        return readouts(*_angle_tables(hp, inputs, weights, real))
 
     return run

@@ -9,12 +9,15 @@ folds those axes into the samples axis (one long row per amplitude, as the loops
 and unfolds the results. The plan's static arrays travel as operands, so one handler
 serves every circuit; one handler per real dtype (float32, float64).
 
-Forward target, args: ints [5 + 4 n_ops + P 2^n + 2 N2 K + N2] (n, n_ops, P, N2, K,
-program, perms, members, Paulis, shared-op flags), reals [R 2^n + 2 N2 K] (signs, gate a,
-gate b), trig [..., 4, A, B], t4 [..., 2, N4, 4, 4, B]; results: readouts [..., B, R], psi
-[..., 2, 2^n, B]. Backward target, args: the same four, psi, ct [..., B, R]; results:
-dtheta [..., A, B], g4 [..., 2, N4, 4, 4, B] (re/im of each 4x4 matrix's cotangent,
-sum over the op's other qubits of conj(lambda) psi^T; the caller doubles it for JAX).
+Forward target, args: ints [7 + 4 n_ops + P 2^n + 2 N2 K + N2 + 5 N4 K4 + N4] (n, n_ops,
+P, N2, K, N4, K4, program, perms, the 2x2 ops' members, Paulis and shared-op flags, the
+4x4 ops' members, generator columns and shared-op flags), reals [R 2^n + 2 N2 K + 10 N4 K4]
+(signs, 2x2 gate a, b, 4x4 generator values, gate a, b), trig_s [..., 4, As, B] (the
+per-sample angle rows' cos/sin, see host_engine), trig_h [..., 4, Ah] (the shared rows');
+results: readouts [..., B, R], psi [..., 2, 2^n, B]. Backward target, args: the same four,
+psi, ct [..., B, R]; results: d/d(angle) of the per-sample rows [..., As, B] and of the
+shared rows [..., Ah] (summed over the samples). Every op's matrix is built here from its
+gates' trig, a shared op's once per problem.
 """
 
 from __future__ import annotations
@@ -108,9 +111,10 @@ def _plan(frame, like):
     """The static plan from the first two arguments (their first vmapped copy)."""
     ints, _ = _buffer(frame, False, 0, np.empty(0, np.int32))
     reals, _ = _buffer(frame, False, 1, like)
-    n, n_ops, n_perm, n2, kmax = ints[0], ints[1], ints[2], ints[3], ints[4]
+    n, n_ops, n_perm, n2, kmax, n4, k4 = (ints[0], ints[1], ints[2], ints[3], ints[4],
+                                          ints[5], ints[6])
     d = 1 << n
-    o = 5
+    o = 7
     program = ints[o:o + 4 * n_ops].astype(np.int64).reshape(n_ops, 4)
     o += 4 * n_ops
     perms = ints[o:o + n_perm * d].astype(np.int64).reshape(n_perm, d)
@@ -120,16 +124,30 @@ def _plan(frame, like):
     paulis = ints[o:o + n2 * kmax].astype(np.int64).reshape(n2, kmax)
     o += n2 * kmax
     shared = ints[o:o + n2].astype(np.int64)
-    n_r = (reals.shape[0] // _lead_count(frame, 1) - 2 * n2 * kmax) // d
+    o += n2
+    members4 = ints[o:o + n4 * k4].astype(np.int64).reshape(n4, k4)
+    o += n4 * k4
+    cols = ints[o:o + 4 * n4 * k4].astype(np.int64).reshape(n4, k4, 4)
+    o += 4 * n4 * k4
+    shared4 = ints[o:o + n4].astype(np.int64)
+    m2, m4 = n2 * kmax, n4 * k4
+    n_r = (reals.shape[0] // _lead_count(frame, 1) - 2 * m2 - 10 * m4) // d
     signs = reals[:n_r * d].copy().reshape(d, n_r)
-    ga = reals[n_r * d:n_r * d + n2 * kmax].astype(np.float64).reshape(n2, kmax)
-    gb = reals[n_r * d + n2 * kmax:n_r * d + 2 * n2 * kmax].astype(np.float64).reshape(n2,
-                                                                                       kmax)
+    o = n_r * d
+    ga = reals[o:o + m2].astype(np.float64).reshape(n2, kmax)
+    gb = reals[o + m2:o + 2 * m2].astype(np.float64).reshape(n2, kmax)
+    o += 2 * m2
+    vals = reals[o:o + 8 * m4].copy().reshape(n4, k4, 2, 4)
+    o += 8 * m4
+    ga4 = reals[o:o + m4].astype(np.float64).reshape(n4, k4)
+    gb4 = reals[o + m4:o + 2 * m4].astype(np.float64).reshape(n4, k4)
     inverses = np.empty_like(perms)
     for t in range(n_perm):
         for i in range(d):
             inverses[t, perms[t, i]] = i
-    return n, program, perms, inverses, members, paulis, shared, signs, ga, gb
+    u2 = (members, paulis, shared, ga, gb)
+    u4 = (members4, shared4, cols, vals, ga4, gb4)
+    return n, program, perms, inverses, u2, u4, signs
 
 
 @_jit
@@ -140,41 +158,24 @@ def _lead_count(frame, i):
 
 
 @_jit
-def _fold_ops(x, n_lead, n_ops, inner, n_b):
-    """[L, 2, n_ops, inner, B] flat -> [n_ops, 2, inner, L x B]: op-major, each op's re/im
-    block contiguous, the problems' samples side by side."""
-    out = np.empty((n_ops, 2, inner, n_lead * n_b), x.dtype)
-    v = x.reshape(n_lead, 2, n_ops, inner, n_b)
-    for t in range(n_ops):
-        for ri in range(2):
-            for ell in range(n_lead):
-                out[t, ri, :, ell * n_b:(ell + 1) * n_b] = v[ell, ri, t]
-    return out
-
-
-@_jit
-def _unfold_ops(y, n_lead, n_ops, inner, n_b, out):
-    """Inverse of _fold_ops into flat `out` [L, 2, n_ops, inner, B]."""
-    v = out.reshape(n_lead, 2, n_ops, inner, n_b)
-    for t in range(n_ops):
-        for ri in range(2):
-            for ell in range(n_lead):
-                v[ell, ri, t] = y[t, ri, :, ell * n_b:(ell + 1) * n_b]
-
-
-@_jit
 def _inputs(frame, like):
-    """trig [4, A, N] and the 4x4 matrices t4 [N4, 2, 4, 4, N] (op, re/im, row, col) with
-    the vmapped axes folded (N = L x B)."""
+    """The per-sample trig [4, As, N] with the vmapped axes folded (N = L x B), and the
+    problems' trig [4, As + Ah, L]: the shared rows (As, As + Ah] from the shared trig
+    [..., 4, Ah], the per-sample rows left zero (the shared ops do not read them)."""
     trig, dt = _buffer(frame, False, 2, like)
-    t4, d4 = _buffer(frame, False, 3, like)
     n_b = dt[dt.shape[0] - 1]
     n_lead = _lead(dt, 3)
-    a = dt[dt.shape[0] - 2]
-    n4 = d4[d4.shape[0] - 4]
-    trig = _fold(trig, n_lead, 4 * a, n_b).reshape(4, a, n_lead * n_b)
-    t4 = _fold_ops(t4, n_lead, n4, 16, n_b).reshape(n4, 2, 4, 4, n_lead * n_b)
-    return trig, t4, n_lead, n_b
+    a_s = dt[dt.shape[0] - 2]
+    trig = _fold(trig, n_lead, 4 * a_s, n_b).reshape(4, a_s, n_lead * n_b)
+    th, dh = _buffer(frame, False, 3, like)
+    a_h = dh[dh.shape[0] - 1]
+    th = th.reshape(n_lead, 4, a_h)
+    trig_l = np.zeros((4, a_s + a_h, n_lead), like.dtype)
+    for i in range(4):
+        for r in range(a_h):
+            for ell in range(n_lead):
+                trig_l[i, a_s + r, ell] = th[ell, i, r]
+    return trig, trig_l, n_lead, n_b
 
 
 @_jit
@@ -198,73 +199,81 @@ def _op_split(shared):
 
 
 @_jit
-def _firsts(trig, n_lead, n_b):
-    """trig [4, A, L x B] -> [4, A, L]: each problem's first sample (a shared row is the
-    same for all of a problem's samples)."""
-    out = np.empty((4, trig.shape[1], n_lead), trig.dtype)
-    for i in range(4):
-        for r in range(trig.shape[1]):
+def _broadcast(h, t2, sh, n_lead, n_b):
+    """t2[t, ..., problem's samples] = h[t, ..., problem] for the shared ops t in sh."""
+    for t in sh:
+        for i in range(h.shape[1]):
             for ell in range(n_lead):
-                out[i, r, ell] = trig[i, r, ell * n_b]
-    return out
+                v = h[t, i, ell]
+                for b in range(ell * n_b, (ell + 1) * n_b):
+                    t2[t, i, b] = v
 
 
 @_jit
-def _u2_tables(members, gb, paulis, shared, trig, n_lead, n_b, like):
-    """Every 2x2 op's matrices [N2, 2, 2, 2, N] (op, re/im, row, col); a shared op's built
-    once per problem and copied to its samples. Also the split of the ops and the problems'
-    trig [4, A, L]."""
-    n2, n_s = members.shape[0], trig.shape[2]
+def _problem_sums(g, sh, n_lead, n_b):
+    """h[t, ..., problem] = the sum over the problem's samples of g[t, ...] (t in sh)."""
+    h = np.zeros((g.shape[0], g.shape[1], n_lead), g.dtype)
+    for t in sh:
+        for i in range(g.shape[1]):
+            for ell in range(n_lead):
+                acc = 0.0
+                for b in range(ell * n_b, (ell + 1) * n_b):
+                    acc += g[t, i, b]
+                h[t, i, ell] = acc
+    return h
+
+
+@_jit
+def _tables(u2, u4, trig, trig_l, n_lead, n_b, like):
+    """Every op's matrices: 2x2 [N2, 2, 2, 2, N] and 4x4 [N4, 2, 4, 4, N] (op, re/im, row,
+    col); a shared op's built once per problem (from trig_l) and copied to its samples."""
+    members, paulis, shared, ga, gb = u2
+    members4, shared4, cols, vals, ga4, gb4 = u4
+    n2, n4, n_s = members.shape[0], members4.shape[0], trig.shape[2]
     per, sh = _op_split(shared)
     t2 = np.empty((n2, 2, 2, 2, n_s), like.dtype)
     hk.build_u2(members, gb, paulis, trig, t2, per)
-    trig_l = _firsts(trig, n_lead, n_b)
     h = np.empty((n2, 2, 2, 2, n_lead), like.dtype)
     hk.build_u2(members, gb, paulis, trig_l, h, sh)
-    for t in sh:
-        for ri in range(2):
-            for r in range(2):
-                for c in range(2):
-                    for ell in range(n_lead):
-                        v = h[t, ri, r, c, ell]
-                        for b in range(ell * n_b, (ell + 1) * n_b):
-                            t2[t, ri, r, c, b] = v
-    return t2, per, sh, trig_l
+    _broadcast(h.reshape(n2, 8, n_lead), t2.reshape(n2, 8, n_s), sh, n_lead, n_b)
+    per4, sh4 = _op_split(shared4)
+    t4 = np.empty((n4, 2, 4, 4, n_s), like.dtype)
+    hk.build_u4(members4, cols, vals, gb4, trig, t4, per4)
+    h4 = np.empty((n4, 2, 4, 4, n_lead), like.dtype)
+    hk.build_u4(members4, cols, vals, gb4, trig_l, h4, sh4)
+    _broadcast(h4.reshape(n4, 32, n_lead), t4.reshape(n4, 32, n_s), sh4, n_lead, n_b)
+    return t2, t4
 
 
 @_jit
-def _angle_grads(members, ga, gb, paulis, trig, trig_l, per, sh, g2, n_lead, n_b):
-    """d/d(angle rows) [A, N]: per-sample ops per sample; a shared op's cotangent summed
-    over each problem's samples first, its gradient put on the problem's first sample
-    (the caller sums the samples)."""
-    n2, n_s = members.shape[0], trig.shape[2]
+def _angle_grads(u2, u4, trig, trig_l, g2, g4, n_lead, n_b):
+    """d/d(angle rows): the per-sample rows [As, N] from the per-sample ops, the shared
+    rows per problem [A, L] (rows below As zero) from the shared ops, whose cotangents are
+    summed over each problem's samples first."""
+    members, paulis, shared, ga, gb = u2
+    members4, shared4, cols, vals, ga4, gb4 = u4
+    n2, n4, n_s = members.shape[0], members4.shape[0], trig.shape[2]
+    per, sh = _op_split(shared)
+    per4, sh4 = _op_split(shared4)
     dtheta = np.zeros((trig.shape[1], n_s), g2.dtype)
     hk.grad_u2(members, ga, gb, paulis, trig, g2, dtheta, per)
-    h = np.zeros((n2, 2, 2, 2, n_lead), g2.dtype)
-    for t in sh:
-        for ri in range(2):
-            for r in range(2):
-                for c in range(2):
-                    for ell in range(n_lead):
-                        acc = 0.0
-                        for b in range(ell * n_b, (ell + 1) * n_b):
-                            acc += g2[t, ri, r, c, b]
-                        h[t, ri, r, c, ell] = acc
-    dth_l = np.zeros((trig.shape[1], n_lead), g2.dtype)
+    hk.grad_u4(members4, cols, vals, ga4, gb4, trig, g4, dtheta, per4)
+    dth_l = np.zeros((trig_l.shape[1], n_lead), g2.dtype)
+    h = _problem_sums(g2.reshape(n2, 8, n_s), sh, n_lead, n_b).reshape(n2, 2, 2, 2, n_lead)
     hk.grad_u2(members, ga, gb, paulis, trig_l, h, dth_l, sh)
-    for r in range(dth_l.shape[0]):
-        for ell in range(n_lead):
-            dtheta[r, ell * n_b] += dth_l[r, ell]
-    return dtheta
+    h4 = _problem_sums(g4.reshape(n4, 32, n_s), sh4, n_lead, n_b).reshape(
+        n4, 2, 4, 4, n_lead)
+    hk.grad_u4(members4, cols, vals, ga4, gb4, trig_l, h4, dth_l, sh4)
+    return dtheta, dth_l
 
 
 @_jit
 def forward_frame(frame, like):
     """The forward target's body (see the module docstring)."""
-    n, program, perms, inverses, members, paulis, shared, signs, ga, gb = _plan(frame, like)
-    trig, t4, n_lead, n_b = _inputs(frame, like)
+    n, program, perms, inverses, u2, u4, signs = _plan(frame, like)
+    trig, trig_l, n_lead, n_b = _inputs(frame, like)
     d, n_r, n_s = 1 << n, signs.shape[1], n_lead * n_b
-    t2, _, _, _ = _u2_tables(members, gb, paulis, shared, trig, n_lead, n_b, like)
+    t2, t4 = _tables(u2, u4, trig, trig_l, n_lead, n_b, like)
     psi = np.empty((2, d, n_s), like.dtype)
     out = np.empty((n_r, n_s), like.dtype)
     hk.forward(program, n, perms, inverses, t2, t4, signs, psi, out)
@@ -281,8 +290,8 @@ def forward_frame(frame, like):
 @_jit
 def backward_frame(frame, like):
     """The backward target's body (see the module docstring)."""
-    n, program, perms, inverses, members, paulis, shared, signs, ga, gb = _plan(frame, like)
-    trig, t4, n_lead, n_b = _inputs(frame, like)
+    n, program, perms, inverses, u2, u4, signs = _plan(frame, like)
+    trig, trig_l, n_lead, n_b = _inputs(frame, like)
     d, n_r, n_s = 1 << n, signs.shape[1], n_lead * n_b
     psi_in, _ = _buffer(frame, False, 4, like)
     psi = _fold(psi_in, n_lead, 2 * d, n_b).reshape(2, d, n_s)
@@ -293,15 +302,19 @@ def backward_frame(frame, like):
         for b in range(n_b):
             for k in range(n_r):
                 ct[k, ell * n_b + b] = c[ell, b, k]
-    t2, per, sh, trig_l = _u2_tables(members, gb, paulis, shared, trig, n_lead, n_b, like)
+    t2, t4 = _tables(u2, u4, trig, trig_l, n_lead, n_b, like)
     g2 = np.zeros_like(t2)
     g4 = np.zeros_like(t4)
     hk.backward(program, n, perms, inverses, t2, t4, signs, psi, ct, g2, g4)
-    dtheta = _angle_grads(members, ga, gb, paulis, trig, trig_l, per, sh, g2, n_lead, n_b)
+    dtheta, dth_l = _angle_grads(u2, u4, trig, trig_l, g2, g4, n_lead, n_b)
     out0, _ = _buffer(frame, True, 0, like)
     _unfold(dtheta, n_lead, trig.shape[1], n_b, out0)
     out1, _ = _buffer(frame, True, 1, like)
-    _unfold_ops(g4.reshape(g4.shape[0], 2, 16, n_s), n_lead, g4.shape[0], 16, n_b, out1)
+    a_s, a_h = trig.shape[1], trig_l.shape[1] - trig.shape[1]
+    dh = out1.reshape(n_lead, a_h)
+    for ell in range(n_lead):
+        for r in range(a_h):
+            dh[ell, r] = dth_l[a_s + r, ell]
 
 
 _SIG = types.voidptr(types.voidptr)

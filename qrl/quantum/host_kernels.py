@@ -22,7 +22,9 @@ its cached code rounded differently (measured: the same inputs gave states 1e-7 
 a run's numbers depended on whether the cache was warm. Plain IEEE arithmetic gives the
 same bits either way (`tests/test_host_engine.py`).
 
-`forward` gives the readouts and the final states; `backward` runs the adjoint sweep
+`build_u2` / `build_u4` make the ops' matrices from their gates' cos/sin and `grad_u2` /
+`grad_u4` turn the matrices' cotangents into d/d(angle). `forward` gives the readouts and
+the final states; `backward` runs the adjoint sweep
 (Jones & Gacon 2020: undo psi, take the op's cotangent, undo lambda, op by op in reverse)
 and gives each matrix's cotangent G[r, c] = sum over the op's other qubits of
 conj(lambda)[r] psi[c], per sample.
@@ -36,6 +38,9 @@ import numpy as np
 U2, U4, PERM = 0, 1, 2
 
 _jit = nb.njit(cache=True, nogil=True)
+# inlined into the caller at numba IR level: a call passing arrays costs their reference
+# counting (~100 ns here), more than a 4x4 gate's arithmetic
+_inline = nb.njit(cache=True, nogil=True, inline="always")
 
 
 @_jit
@@ -405,3 +410,127 @@ def grad_u2(members, ga, gb, gp, trig, g2, dtheta, ops):
                        w[1, 1, 0], w[0, 1, 1], w[1, 1, 1], gp[t, j], gb[t, j],
                        trig[0, r], trig[1, r], trig[2, r], trig[3, r], True)
 
+
+
+
+
+@_inline
+def _gate4_left(u, x, cols, vals, t, j, row, b, trig, k, transpose):
+    """x <- G u (G^T u if `transpose`), u and x one sample's 4x4 [2, 4, 4] (re/im),
+    for member j of 4x4 op t: G = e^{i b th} [c I - i s P] (c, s, pc, ps = trig[:, row,
+    k]) or, for a constant gate (row -2), G = P. P is monomial, one entry per row:
+    P[r, cols[t, j, r]] = vals[t, j, :, r] (re, im), as Pauli strings, CNOT and CZ are."""
+    if row < 0:
+        for m in range(4):
+            src = m if transpose else cols[t, j, m]
+            dst = cols[t, j, m] if transpose else m
+            vr, vi = vals[t, j, 0, m], vals[t, j, 1, m]
+            for c in range(4):
+                xr, xi = u[0, src, c], u[1, src, c]
+                x[0, dst, c] = vr * xr - vi * xi
+                x[1, dst, c] = vr * xi + vi * xr
+        return
+    ck, sk, q_r, q_i = trig[0, row, k], trig[1, row, k], trig[2, row, k], trig[3, row, k]
+    for m in range(4):
+        src = m if transpose else cols[t, j, m]
+        dst = cols[t, j, m] if transpose else m
+        vr, vi = vals[t, j, 0, m], vals[t, j, 1, m]
+        for c in range(4):
+            xr, xi = u[0, src, c], u[1, src, c]
+            yr, yi = vr * xr - vi * xi, vr * xi + vi * xr
+            yr, yi = ck * u[0, dst, c] + sk * yi, ck * u[1, dst, c] - sk * yr
+            if b != 0.0:
+                yr, yi = q_r * yr - q_i * yi, q_r * yi + q_i * yr
+            x[0, dst, c] = yr
+            x[1, dst, c] = yi
+
+
+@_jit
+def build_u4(members, cols, vals, gb, trig, t4, ops):
+    """The matrix per sample of each 4x4 op t in `ops`, the product of its member gates
+    (member 0 first): members [N4, K] (rows of the angle table, -2 a constant gate, -1
+    pads), cols [N4, K, 4] and vals [N4, K, 2, 4] each gate's Pauli string (or constant
+    matrix) in the op's frame (see _gate4_left), gb [N4, K] their phase multipliers; trig
+    as in build_u2; into t4 [N4, 2, 4, 4, N] (op, re/im, row, col, sample). One sample at
+    a time: the 4x4 ops are shared by a problem's samples in every built-in architecture
+    (built once per problem), where a loop over samples would run 1-3 long."""
+    u = np.empty((2, 4, 4), t4.dtype)
+    x = np.empty_like(u)
+    for t in ops:
+        for k in range(trig.shape[2]):
+            u[:] = 0.0
+            for r in range(4):
+                u[0, r, r] = 1.0
+            for j in range(members.shape[1]):
+                row = members[t, j]
+                if row == -1:
+                    break
+                _gate4_left(u, x, cols, vals, t, j, row, gb[t, j], trig, k, False)
+                u, x = x, u
+            for ri in range(2):
+                for r in range(4):
+                    for c in range(4):
+                        t4[t, ri, r, c, k] = u[ri, r, c]
+
+
+@_jit
+def grad_u4(members, cols, vals, ga, gb, trig, g4, dtheta, ops):
+    """d(loss)/d(theta) [A, N] added from the cotangents G [N4, 2, 4, 4, N] of the 4x4 ops
+    in `ops` (as grad_u2: 2 Re sum (S^T G P^T) * G_j', S the gates after member j, P those
+    before; constant members have no angle). Arguments as in build_u4, ga the gates'
+    angle multipliers."""
+    kmax = members.shape[1]
+    pre = np.empty((kmax, 2, 4, 4), g4.dtype)
+    w = np.empty((2, 4, 4), g4.dtype)
+    x = np.empty_like(w)
+    for t in ops:
+        for k in range(trig.shape[2]):
+            m = 0
+            for j in range(kmax):
+                if members[t, j] == -1:
+                    break
+                if j == 0:
+                    pre[0] = 0.0
+                    for r in range(4):
+                        pre[0, 0, r, r] = 1.0
+                else:
+                    _gate4_left(pre[j - 1], pre[j], cols, vals, t, j - 1, members[t, j - 1],
+                                gb[t, j - 1], trig, k, False)
+                m += 1
+            for ri in range(2):
+                for r in range(4):
+                    for c in range(4):
+                        w[ri, r, c] = g4[t, ri, r, c, k]
+            for j in range(m - 1, -1, -1):
+                row = members[t, j]
+                if row >= 0:
+                    dtheta[row, k] += _gate4_grad(w, pre[j], cols, vals, t, j, ga[t, j],
+                                                  gb[t, j], trig, row, k)
+                _gate4_left(w, x, cols, vals, t, j, row, gb[t, j], trig, k, True)
+                w, x = x, w
+
+
+@_inline
+def _gate4_grad(w, p, cols, vals, t, j, a, b, trig, row, k):
+    """2 Re sum_cd X_cd G'_cd for one sample, X = W P^T (W, P [2, 4, 4]) and G' the
+    derivative in th of G = e^{i b th} [c I - i s Q] (member j of op t, Q monomial):
+    G' = e^{i b th} [(dc + i b c) I + (b s - i ds) Q], so only X's trace and the entries
+    X[r, cols[r]] are needed."""
+    t_r = t_i = s_r = s_i = 0.0
+    for r in range(4):
+        q = cols[t, j, r]
+        vr, vi = vals[t, j, 0, r], vals[t, j, 1, r]
+        for e in range(4):
+            wr, wi = w[0, r, e], w[1, r, e]
+            pr, pi = p[0, r, e], p[1, r, e]
+            t_r += wr * pr - wi * pi
+            t_i += wr * pi + wi * pr
+            pr, pi = p[0, q, e], p[1, q, e]
+            xr, xi = wr * pr - wi * pi, wr * pi + wi * pr
+            s_r += vr * xr - vi * xi
+            s_i += vr * xi + vi * xr
+    ck, sk = trig[0, row, k], trig[1, row, k]
+    dc, ds = -0.5 * a * sk, 0.5 * a * ck
+    zr = dc * t_r - b * ck * t_i + b * sk * s_r + ds * s_i
+    zi = dc * t_i + b * ck * t_r + b * sk * s_i - ds * s_r
+    return 2.0 * (trig[2, row, k] * zr - trig[3, row, k] * zi)
