@@ -75,6 +75,31 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def config_from_args(args: argparse.Namespace) -> RunConfig:
+    """The run's frozen config from the parsed flags (checked; bad input: ConfigError)."""
+    variant = parse_variant(args.variant)
+    if not variant.hybrid and variant.name not in SMALL_FRAME_NETWORKS:
+        raise ConfigError(f"MinAtar takes hybrid variants or {', '.join(SMALL_FRAME_NETWORKS)}"
+                         f", not {variant.name!r}")
+    game = minatar_id(args.game)
+    n_actions(game)  # a game the installed gymnax cannot run fails here, before the run
+    config = RunConfig(
+        env=EnvConfig(name=game, backend="jax", num_envs=args.envs),
+        model=ModelConfig(variant=args.variant, arch=args.arch,
+                          symbol_order=args.symbol_order,
+                          output_scaling=args.output_scaling, shots=args.shots,
+                          engine=args.engine, conv=args.conv),
+        agent=dataclasses.replace(agent_from_args(MINATAR_AGENT, args, args.steps),
+                                  buffer_size=args.buffer_size,
+                                  epsilon_duration=args.epsilon_steps),
+        seeds=args.seeds,
+        seed=args.seed, total_frames=args.steps, chunk_steps=args.chunk,
+        eval_every_frames=args.eval_every, eval_episodes=10, eval_max_steps=1_000,
+        tensorboard=not args.no_tensorboard)
+    config.check()
+    return config
+
+
 def main() -> int:
     args = parser().parse_args()
     from qrl.train.runner import run
@@ -83,26 +108,7 @@ def main() -> int:
         config = RunConfig.load(args.resume)
         out = args.resume
     else:
-        variant = parse_variant(args.variant)
-        if not variant.hybrid and variant.name not in SMALL_FRAME_NETWORKS:
-            raise ConfigError(f"MinAtar takes hybrid variants or {', '.join(SMALL_FRAME_NETWORKS)}"
-                             f", not {variant.name!r}")
-        game = minatar_id(args.game)
-        n_actions(game)  # a game the installed gymnax cannot run fails here, before the run
-        config = RunConfig(
-            env=EnvConfig(name=game, backend="jax", num_envs=args.envs),
-            model=ModelConfig(variant=args.variant, arch=args.arch,
-                              symbol_order=args.symbol_order,
-                              output_scaling=args.output_scaling, shots=args.shots,
-                              engine=args.engine, conv=args.conv),
-            agent=dataclasses.replace(agent_from_args(MINATAR_AGENT, args, args.steps),
-                                      buffer_size=args.buffer_size,
-                                      epsilon_duration=args.epsilon_steps),
-            seeds=args.seeds,
-            seed=args.seed, total_frames=args.steps, chunk_steps=args.chunk,
-            eval_every_frames=args.eval_every, eval_episodes=10, eval_max_steps=1_000,
-            tensorboard=not args.no_tensorboard)
-        config.check()
+        config = config_from_args(args)
         out = args.out
     print_config(config)
     print(json.dumps(run(config, out, resume=bool(args.resume))))

@@ -98,10 +98,9 @@ def test_engine_flag_reaches_the_config_and_refuses_shift_rule(tmp_path):
     assert "Traceback" not in res.stderr
 
 
-def test_power_gates_and_mixed_layers_match_backprop():
-    """Cirq power gates (global phase e^{i pi t / 2}) in the qubitwise layers, a layer mixing
-    inputs and weights, and a two-qubit gate: the host's own matrix builder and its
-    angle gradient against jax.grad through the pairs engine."""
+def _power_circuit():
+    """Cirq power gates in qubitwise layers, a layer mixing inputs and weights with a
+    two-qubit power gate and a CNOT (one per-sample fused 4x4 layer)."""
     from qrl.quantum.circuit import Block, Gate, LayerStack
 
     stack = LayerStack(4)
@@ -112,7 +111,14 @@ def test_power_gates_and_mixed_layers_match_backprop():
     stack.add("encoding", [(enc, "input")], repeats=2)
     stack.add("mixed", [(mix, "input"), (two, "weight")])
     stack.add("trainable", [(enc, "weight")])
-    circuit = stack.build(((0,), (1, 2), (3,)), "power-test")
+    return stack.build(((0,), (1, 2), (3,)), "power-test")
+
+
+def test_power_gates_and_mixed_layers_match_backprop():
+    """Cirq power gates (global phase e^{i pi t / 2}) in the qubitwise layers, a layer mixing
+    inputs and weights, and a two-qubit gate: the host's own matrix builder and its
+    angle gradient against jax.grad through the pairs engine."""
+    circuit = _power_circuit()
     rng = np.random.default_rng(7)
     inputs = jnp.asarray(rng.uniform(-2, 2, (3, circuit.n_inputs)), jnp.float32)
     weights = jnp.asarray(rng.uniform(-2, 2, circuit.n_weights), jnp.float32)
@@ -217,3 +223,68 @@ def test_kernel_arithmetic_is_plain_ieee():
                 want[0, r, c] += a * p[0] + b * p[1]
                 want[1, r, c] += a * p[1] - b * p[0]
     np.testing.assert_array_equal(g, want)
+
+
+@pytest.mark.parametrize("which", ["paper", "power"])
+def test_host_built_4x4_matrices_and_angle_gradients_match_dense_products(which):
+    """The handlers' 4x4 builder (member gates applied one by one through their monomial
+    generators) against the dense product of the gates' matrices in numpy, and its angle
+    gradient against central differences of that product, in float64: the paper
+    circuit's QCNN and pooling ops (rotations, Cirq power gates with their phase) and a
+    per-sample fused layer with a CNOT (a constant member)."""
+    from qrl.quantum import host_kernels as hk
+    from qrl.quantum.host_engine import _row_multipliers, make_host_plan, monomial
+
+    circuit = build_circuit("paper", 5, 3, "Q") if which == "paper" else _power_circuit()
+    hp = make_host_plan(circuit)
+    ops = np.arange(hp.members4.shape[0])
+    assert (hp.gate_b4 != 0).any() and ((hp.members4 == -2).any() or which == "paper")
+    cols, vals = monomial(hp.gens4)
+    rng = np.random.default_rng(11)
+    n_s = 3
+    theta = rng.uniform(-np.pi, np.pi, (len(_row_multipliers(hp, 0)), n_s))
+    a_half, b_phase = _row_multipliers(hp, 0)[:, None], _row_multipliers(hp, 1)[:, None]
+
+    def trig(th):
+        return np.stack([np.cos(a_half * th), np.sin(a_half * th), np.cos(b_phase * th),
+                         np.sin(b_phase * th)])
+
+    def host(th):
+        t4 = np.empty((len(ops), 2, 4, 4, n_s))
+        hk.build_u4(hp.members4, cols, vals, hp.gate_b4, trig(th), t4, ops)
+        return t4[:, 0] + 1j * t4[:, 1]  # [N4, 4, 4, N]
+
+    def reference(th):  # per op: the product of its gates' dense matrices, member 0 first
+        out = np.zeros((len(ops), 4, 4, n_s), complex)
+        for t, row in enumerate(hp.members4):
+            for k in range(n_s):
+                u = np.eye(4, dtype=complex)
+                for j, r in enumerate(row[row != -1]):
+                    g = hp.gens4[t, j]
+                    if r >= 0:
+                        a, b, x = hp.gate_a4[t, j], hp.gate_b4[t, j], th[r, k]
+                        g = np.exp(1j * b * x) * (np.cos(a * x / 2) * np.eye(4)
+                                                  - 1j * np.sin(a * x / 2) * g)
+                    u = g @ u
+                out[t, ..., k] = u
+        return out
+
+    np.testing.assert_allclose(host(theta), reference(theta), atol=1e-12)
+    cot = rng.normal(size=(len(ops), 2, 4, 4, n_s))
+    dtheta = np.zeros_like(theta)
+    hk.grad_u4(hp.members4, cols, vals, hp.gate_a4, hp.gate_b4, trig(theta), cot, dtheta,
+               ops)
+
+    def loss(th):  # the handlers' pairing: 2 Re sum(G * U), G = cot's re + i im
+        u = reference(th)
+        return 2 * np.sum(cot[:, 0] * u.real - cot[:, 1] * u.imag)
+
+    rows = np.unique(hp.members4[hp.members4 >= 0])
+    for r in rows[:: max(1, len(rows) // 12)]:
+        for k in range(n_s):
+            e = np.zeros_like(theta)
+            e[r, k] = 1e-6
+            fd = (loss(theta + e) - loss(theta - e)) / 2e-6
+            assert abs(dtheta[r, k] - fd) < 1e-6 * max(1.0, abs(fd)), (r, k, dtheta[r, k], fd)
+    with pytest.raises(ValueError, match="not monomial"):
+        monomial(np.ones((1, 4, 4), complex))
