@@ -412,14 +412,15 @@ def grad_u2(members, ga, gb, gp, trig, g2, dtheta, ops):
 
 
 
-
-
 @_inline
 def _gate4_left(u, x, cols, vals, t, j, row, b, trig, k, transpose):
     """x <- G u (G^T u if `transpose`), u and x one sample's 4x4 [2, 4, 4] (re/im),
     for member j of 4x4 op t: G = e^{i b th} [c I - i s P] (c, s, pc, ps = trig[:, row,
     k]) or, for a constant gate (row -2), G = P. P is monomial, one entry per row:
-    P[r, cols[t, j, r]] = vals[t, j, :, r] (re, im), as Pauli strings, CNOT and CZ are."""
+    P[r, cols[t, j, r]] = vals[t, j, :, r] (re, im), as Pauli strings, CNOT and CZ are.
+    Two loops, not one with a branch: the rotation's scalars then keep the arrays' dtype
+    (a float64 default for the constant case made numba compute the float32 path in
+    float64)."""
     if row < 0:
         for m in range(4):
             src = m if transpose else cols[t, j, m]
