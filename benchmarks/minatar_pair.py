@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import shlex
 import time
@@ -75,7 +76,7 @@ def main() -> None:
         st = arms[name]["stepper"]
         arms[name]["evals"].append(_timed(st.evaluate, eval_seed(config, total, final=True)))
     out = {"steps": args.steps, "seeds": config.seeds,
-           "machine": f"{platform.machine()} x{__import__('os').cpu_count()}"}
+           "machine": f"{platform.machine()} x{os.cpu_count()}"}
     for name, arm in arms.items():
         c, e = arm["chunks"], arm["evals"]
         out[name] = {"flags": arm["flags"], "init_s": round(arm["init_s"], 2),

@@ -200,12 +200,12 @@ def static_operands(hp: HostPlan, real) -> tuple[np.ndarray, np.ndarray]:
     n2, kmax = hp.members.shape
     n4, k4 = hp.members4.shape
     sh2, sh4 = shared_ops(hp)
+    cols, vals = monomial(hp.gens4)
     ints = np.concatenate([
         [hp.n_qubits, hp.program.shape[0], hp.perms.shape[0], n2, kmax, n4, k4],
         hp.program.reshape(-1), hp.perms.reshape(-1), hp.members.reshape(-1),
-        hp.gate_p.reshape(-1), sh2, hp.members4.reshape(-1),
-        monomial(hp.gens4)[0].reshape(-1), sh4]).astype(np.int32)
-    cols, vals = monomial(hp.gens4)
+        hp.gate_p.reshape(-1), sh2, hp.members4.reshape(-1), cols.reshape(-1),
+        sh4]).astype(np.int32)
     reals = np.concatenate([hp.signs.reshape(-1), hp.gate_a.reshape(-1),
                             hp.gate_b.reshape(-1), vals.reshape(-1),
                             hp.gate_a4.reshape(-1), hp.gate_b4.reshape(-1)]).astype(real)
@@ -254,20 +254,20 @@ def host_readouts(circuit: Circuit, dtype, fuse: bool = True) -> Callable:
 
     def _fwd(theta_s, theta_h):
         batch = theta_s.shape[-1]
-        trig_s, trig_h = trig(theta_s, slice(0, n_s)), trig(theta_h[:, None], slice(n_s, None))
+        trig_s = trig(theta_s, slice(0, n_s))
+        trig_h = trig(theta_h[:, None], slice(n_s, None))[..., 0]  # [4, Ah]: once per problem
         out, psi = jax.ffi.ffi_call(
             fwd_name, (jax.ShapeDtypeStruct((batch, n_r), real),
                        jax.ShapeDtypeStruct((2, d, batch), real)),
-            vmap_method="broadcast_all")(ints, reals, trig_s, trig_h[..., 0])
+            vmap_method="broadcast_all")(ints, reals, trig_s, trig_h)
         return out, (trig_s, trig_h, psi)
 
     def _bwd(res, ct):
         trig_s, trig_h, psi = res
         dtheta_s, dtheta_h = jax.ffi.ffi_call(
             bwd_name, (jax.ShapeDtypeStruct(trig_s.shape[1:], real),
-                       jax.ShapeDtypeStruct(trig_h.shape[1:2], real)),
-            vmap_method="broadcast_all")(ints, reals, trig_s, trig_h[..., 0], psi,
-                                         ct.astype(real))
+                       jax.ShapeDtypeStruct(trig_h.shape[1:], real)),
+            vmap_method="broadcast_all")(ints, reals, trig_s, trig_h, psi, ct.astype(real))
         return dtheta_s, dtheta_h
 
     readouts.defvjp(_fwd, _bwd)

@@ -145,8 +145,10 @@ def _plan(frame, like):
     for t in range(n_perm):
         for i in range(d):
             inverses[t, perms[t, i]] = i
-    u2 = (members, paulis, shared, ga, gb)
-    u4 = (members4, shared4, cols, vals, ga4, gb4)
+    per, sh = _op_split(shared)
+    per4, sh4 = _op_split(shared4)
+    u2 = (members, paulis, per, sh, ga, gb)
+    u4 = (members4, per4, sh4, cols, vals, ga4, gb4)
     return n, program, perms, inverses, u2, u4, signs
 
 
@@ -227,16 +229,14 @@ def _problem_sums(g, sh, n_lead, n_b):
 def _tables(u2, u4, trig, trig_l, n_lead, n_b, like):
     """Every op's matrices: 2x2 [N2, 2, 2, 2, N] and 4x4 [N4, 2, 4, 4, N] (op, re/im, row,
     col); a shared op's built once per problem (from trig_l) and copied to its samples."""
-    members, paulis, shared, ga, gb = u2
-    members4, shared4, cols, vals, ga4, gb4 = u4
+    members, paulis, per, sh, ga, gb = u2
+    members4, per4, sh4, cols, vals, ga4, gb4 = u4
     n2, n4, n_s = members.shape[0], members4.shape[0], trig.shape[2]
-    per, sh = _op_split(shared)
     t2 = np.empty((n2, 2, 2, 2, n_s), like.dtype)
     hk.build_u2(members, gb, paulis, trig, t2, per)
     h = np.empty((n2, 2, 2, 2, n_lead), like.dtype)
     hk.build_u2(members, gb, paulis, trig_l, h, sh)
     _broadcast(h.reshape(n2, 8, n_lead), t2.reshape(n2, 8, n_s), sh, n_lead, n_b)
-    per4, sh4 = _op_split(shared4)
     t4 = np.empty((n4, 2, 4, 4, n_s), like.dtype)
     hk.build_u4(members4, cols, vals, gb4, trig, t4, per4)
     h4 = np.empty((n4, 2, 4, 4, n_lead), like.dtype)
@@ -250,11 +250,9 @@ def _angle_grads(u2, u4, trig, trig_l, g2, g4, n_lead, n_b):
     """d/d(angle rows): the per-sample rows [As, N] from the per-sample ops, the shared
     rows per problem [A, L] (rows below As zero) from the shared ops, whose cotangents are
     summed over each problem's samples first."""
-    members, paulis, shared, ga, gb = u2
-    members4, shared4, cols, vals, ga4, gb4 = u4
+    members, paulis, per, sh, ga, gb = u2
+    members4, per4, sh4, cols, vals, ga4, gb4 = u4
     n2, n4, n_s = members.shape[0], members4.shape[0], trig.shape[2]
-    per, sh = _op_split(shared)
-    per4, sh4 = _op_split(shared4)
     dtheta = np.zeros((trig.shape[1], n_s), g2.dtype)
     hk.grad_u2(members, ga, gb, paulis, trig, g2, dtheta, per)
     hk.grad_u4(members4, cols, vals, ga4, gb4, trig, g4, dtheta, per4)
