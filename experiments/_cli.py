@@ -3,15 +3,23 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import json
+import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from qrl.agents.config import CHOICES
 from qrl.errors import ConfigError
 from qrl.train.control import Diverged, Interrupted
 
 EXIT_BAD_INPUT = 2
+DISK_ERRORS = {errno.ENOSPC: "the disk is full: free space",
+               errno.EDQUOT: "the disk quota is exhausted: free space",
+               errno.EACCES: "permission denied: make it writable",
+               errno.EPERM: "operation not permitted: make it writable",
+               errno.EROFS: "the file system is read-only: use a writable folder"}
+"""OSError numbers that are the user's to fix, and what to do about each."""
 
 
 def fail(message: str) -> None:
@@ -20,13 +28,32 @@ def fail(message: str) -> None:
     raise SystemExit(EXIT_BAD_INPUT)
 
 
+def disk_error(err: BaseException) -> OSError | None:
+    """The full-disk or unwritable-path OSError behind `err` (itself or a cause), if any."""
+    seen: set[int] = set()
+    while err is not None and id(err) not in seen:
+        seen.add(id(err))
+        if isinstance(err, OSError) and err.errno in DISK_ERRORS:
+            return err
+        err = err.__cause__ or err.__context__
+    return None
+
+
 def guarded(main: Callable[[], int | None]) -> None:
-    """Run `main`, turning bad input (ConfigError) into one line and exit 2, a stop or a
-    divergence into one line and its exit status; any other error keeps its traceback."""
+    """Run `main`, turning bad input (ConfigError) and a full disk or unwritable path into
+    one line and exit 2, a stop or a divergence into one line and its exit status; any other
+    error keeps its traceback."""
     try:
         code = main()
     except ConfigError as err:
         fail(str(err).splitlines()[0] if str(err) else type(err).__name__)
+    except Exception as err:
+        found = disk_error(err)
+        if found is None:
+            raise
+        where = found.filename or "a file"
+        fail(f"cannot write {where}: {DISK_ERRORS[found.errno]}, then continue with --resume "
+             "(checkpoints already written are intact)")
     except Interrupted as err:
         print(f"interrupted: {err}; the checkpoint is saved, continue with --resume",
               file=sys.stderr)
@@ -54,21 +81,113 @@ def positive(text: str) -> int:
     return value
 
 
+def nonnegative(text: str) -> int:
+    """argparse type: an integer >= 0 (underscores allowed)."""
+    try:
+        value = int(text.replace("_", ""))
+    except ValueError:
+        raise ConfigError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise ConfigError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(f"expected a number > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"expected a finite number > 0, got {text!r}")
+    return value
+
+
+def nonnegative_float(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(f"expected a number >= 0, got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise ConfigError(f"expected a finite number >= 0, got {text!r}")
+    return value
+
+
+def probability(text: str) -> float:
+    """argparse type: a number in [0, 1]."""
+    value = nonnegative_float(text)
+    if value > 1:
+        raise ConfigError(f"expected a probability in [0, 1], got {text!r}")
+    return value
+
+
+def description(doc: str | None) -> str:
+    """A module docstring's first paragraph, whole (--help's description)."""
+    return (doc or "").strip().split("\n\n")[0]
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """--help with every default shown and the description's line breaks kept."""
+
+
+RESUME_NOTE = ("--resume R continues the run saved in R/config.json; flags that would change "
+               "it are refused (edit R/config.json instead: the edit is applied and recorded)")
+
+
 class Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (exit 2) instead of usage dumps."""
+    """argparse with one-line errors (exit 2) instead of usage dumps, defaults in --help."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args, **kwargs):  # type: ignore[override]
+        """A flag without help text still shows its default in --help."""
+        if kwargs.get("help") is None and kwargs.get("default") not in (None, False):
+            kwargs["help"] = "(default: %(default)s)"
+        return super().add_argument(*args, **kwargs)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         fail(f"{message} (see {self.prog} --help)")
 
 
+def given_flags(p: argparse.ArgumentParser, argv: Sequence[str] | None) -> list[str]:
+    """The option strings the command line `argv` gave (None: sys.argv[1:])."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    options = {s: a for a in p._actions for s in a.option_strings}
+    given = []
+    for word in argv:
+        name = word.split("=", 1)[0]
+        matches = [s for s in options if s == name] or [s for s in options
+                                                          if s.startswith(name)]
+        if word.startswith("--") and len(matches) == 1:
+            flag = options[matches[0]].option_strings[-1]
+            if flag not in given:
+                given.append(flag)
+    return given
+
+
+def refuse_changes_on_resume(p: argparse.ArgumentParser, argv: Sequence[str] | None,
+                             allowed: Sequence[str] = ("--resume",)) -> None:
+    """With --resume, any flag but `allowed` would change the run: one line, exit 2."""
+    extra = [f for f in given_flags(p, argv) if f not in allowed]
+    if extra:
+        raise ConfigError(f"--resume continues the run as saved in its config.json; "
+                          f"{', '.join(extra)} would change it and are refused (drop them, "
+                          "or edit config.json)")
+
+
 def add_agent_flags(p: argparse.ArgumentParser, defaults) -> None:
     """Agent flags (learning rate and its decay, loss, batch, update and target periods),
     with `defaults` (a DDQNConfig) as defaults."""
-    p.add_argument("--lr", type=float, default=defaults.lr_start)
-    p.add_argument("--lr-end", type=float,
+    p.add_argument("--lr", type=positive_float, default=defaults.lr_start,
+                   help="learning rate")
+    p.add_argument("--lr-end", type=positive_float,
                    help="decay the learning rate linearly from --lr to this over the run")
-    p.add_argument("--loss", choices=CHOICES["loss"], default=defaults.loss)
-    p.add_argument("--batch-size", type=positive, default=defaults.batch_size)
+    p.add_argument("--loss", choices=CHOICES["loss"], default=defaults.loss, help="TD loss")
+    p.add_argument("--batch-size", type=positive, default=defaults.batch_size,
+                   help="transitions sampled per update")
     p.add_argument("--train-freq", type=positive, default=defaults.train_freq,
                    help="transitions per update")
     p.add_argument("--target-period", type=positive, default=defaults.target_period,
@@ -79,7 +198,7 @@ def add_shots_flag(p: argparse.ArgumentParser) -> None:
     """`--shots N`: every circuit readout an N-shot estimate, gradients by the parameter-shift
     rule on shots (qrl/quantum/shots.py); left out, readouts are exact."""
     p.add_argument("--shots", type=positive, default=None,
-                   help="N-shot readouts and shift-rule gradients on shots (default: exact)")
+                   help="N-shot readouts and shift-rule gradients on shots; left out, exact")
 
 
 def add_engine_flag(p: argparse.ArgumentParser) -> None:
@@ -87,7 +206,7 @@ def add_engine_flag(p: argparse.ArgumentParser) -> None:
     from qrl.quantum.engines import METHODS
 
     p.add_argument("--engine", default="auto", choices=METHODS,
-                   help="circuit simulator: auto (default, by size and backend), heisenberg, "
+                   help="circuit simulator: auto (by size and backend), heisenberg, "
                         "blocks, pairs, or host (CPU: compiled numba loops; adjoint only)")
 
 
@@ -96,7 +215,7 @@ def add_conv_flag(p: argparse.ArgumentParser) -> None:
     from qrl.models.patch_conv import CONV_IMPLS
 
     p.add_argument("--conv", default="xla", choices=CONV_IMPLS,
-                   help="conv layers: xla (default: XLA's convolution) or patches (the same "
+                   help="conv layers: xla (XLA's convolution) or patches (the same "
                         "layer as one matrix product over image patches; much faster on a CPU "
                         "when seeds are vmapped, as in MinAtar runs)")
 

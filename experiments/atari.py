@@ -16,13 +16,19 @@ import sys
 from pathlib import Path
 
 from experiments._cli import (
+    RESUME_NOTE,
     Parser,
     add_conv_flag,
     add_engine_flag,
     add_shots_flag,
+    description,
     guarded,
+    nonnegative,
+    nonnegative_float,
     positive,
     print_config,
+    probability,
+    refuse_changes_on_resume,
 )
 from qrl.agents.config import DDQNConfig
 from qrl.errors import ConfigError
@@ -45,16 +51,17 @@ def buffer_size(text: str) -> int | str:
 
 def parser() -> argparse.ArgumentParser:
     p = Parser(prog="python -m experiments.atari",
-                                description=__doc__.splitlines()[0])
+                                description=description(__doc__),
+               epilog=RESUME_NOTE)
     p.add_argument("--variant", default="D10Q",
                    help="{D|C}{5|10|15}{D|Q}, classical, nature or classical-small")
     p.add_argument("--arch", default="paper", choices=ARCHITECTURES)
     p.add_argument("--game", default="breakout")
     p.add_argument("--seeds", type=positive, default=5)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=nonnegative, default=0, help="base seed")
     p.add_argument("--frames", type=positive, default=10_000_000, help="emulator frames/seed")
     p.add_argument("--envs", type=positive, default=1, help="parallel games per seed")
-    p.add_argument("--sticky", type=float, default=0.0, help="repeat-action probability")
+    p.add_argument("--sticky", type=probability, default=0.0, help="repeat-action probability")
     p.add_argument("--episodic-life", action="store_true",
                    help="a lost life ends the TD target's bootstrap (Nature DQN); returns and "
                         "episodes still count whole games")
@@ -82,7 +89,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--reupload", action="store_true", help="data re-uploading")
     p.add_argument("--identity-init", action="store_true", help="identity-block init")
     p.add_argument("--output-scaling", action="store_true", help="trainable <Z> scaling")
-    p.add_argument("--eval-every", type=int, default=0, help="frames between evaluations")
+    p.add_argument("--eval-every", type=nonnegative, default=0,
+                   help="frames between evaluations (0: only at the end)")
     p.add_argument("--eval-episodes", type=positive, default=5)
     p.add_argument("--eval-max-steps", type=positive,
                    help="agent steps per evaluation episode (default: min(27000, run/4))")
@@ -92,12 +100,13 @@ def parser() -> argparse.ArgumentParser:
                         "conv networks, else vmap")
     p.add_argument("--checkpoint-every", type=positive, default=10_000,
                    help="agent steps between checkpoints")
-    p.add_argument("--checkpoint-minutes", type=float, default=15.0,
+    p.add_argument("--checkpoint-minutes", type=nonnegative_float, default=15.0,
                    help="also checkpoint after this many minutes of wall time (0: off)")
-    p.add_argument("--out", type=Path)
+    p.add_argument("--out", type=Path,
+                   help="run folder (default: runs/<variant>-<game>)")
     p.add_argument("--resume", type=Path, help="continue the run in this folder")
     p.add_argument("--dry-run", action="store_true", help="build the model, print its sizes")
-    p.add_argument("--no-tensorboard", action="store_true")
+    p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
     return p
 
 
@@ -155,7 +164,12 @@ def dry_run(args: argparse.Namespace) -> dict:
 
     check_game(args.game)
     actions = n_actions(args.game)
-    net = make_q_network(model_config(args), ATARI_OBS, actions)
+    try:
+        net = make_q_network(model_config(args), ATARI_OBS, actions)
+    except ConfigError:
+        raise
+    except ValueError as err:  # the builders' refusals: sizes that do not fit the game
+        raise ConfigError(f"{args.variant} on {args.game}: {str(err).splitlines()[0]}") from None
     shapes = jax.eval_shape(net.init, jax.random.PRNGKey(0), jnp.zeros((1, *ATARI_OBS),
                                                                        jnp.uint8))
     counts = net.param_counts(shapes)
@@ -164,14 +178,16 @@ def dry_run(args: argparse.Namespace) -> dict:
             "q_values": net.n_actions, **counts}
 
 
-def main() -> int:
-    args = parser().parse_args()
+def main(argv: list[str] | None = None) -> int:
+    p = parser()
+    args = p.parse_args(argv)
     if args.dry_run:
         print(json.dumps(dry_run(args)))
         return 0
     from qrl.train.runner import run
 
     if args.resume:
+        refuse_changes_on_resume(p, argv)
         out = args.resume
         config = RunConfig.load(out)
     else:

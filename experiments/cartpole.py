@@ -12,14 +12,18 @@ import json
 from pathlib import Path
 
 from experiments._cli import (
+    RESUME_NOTE,
     Parser,
     add_agent_flags,
     add_engine_flag,
     add_shots_flag,
     agent_from_args,
+    description,
     guarded,
+    nonnegative,
     positive,
     print_config,
+    refuse_changes_on_resume,
 )
 from qrl.agents.config import DDQNConfig
 from qrl.errors import ConfigError
@@ -40,13 +44,14 @@ CARTPOLE_AGENT = DDQNConfig(
 
 
 def parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m experiments.cartpole", description=__doc__.splitlines()[0])
+    p = Parser(prog="python -m experiments.cartpole", description=description(__doc__),
+               epilog=RESUME_NOTE)
     p.add_argument("--variant", default="D5D", help="hybrid {D|C}<qubits>{D|Q} or mlp")
     p.add_argument("--arch", default="paper", choices=ARCHITECTURES)
     p.add_argument("--symbol-order", default="circuit", choices=SYMBOL_ORDERS,
                    help="tfq_sorted: the released code's string-sorted symbol binding")
     p.add_argument("--seeds", type=positive, default=5)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=nonnegative, default=0, help="base seed")
     p.add_argument("--steps", type=positive, default=100_000, help="env steps per seed")
     p.add_argument("--envs", type=positive,
                    help="parallel envs per seed (default 4; 1 with --env gymnasium)")
@@ -56,11 +61,12 @@ def parser() -> argparse.ArgumentParser:
     add_agent_flags(p, CARTPOLE_AGENT)
     add_shots_flag(p)
     add_engine_flag(p)
-    p.add_argument("--eval-every", type=positive, default=10_000, help="env steps")
+    p.add_argument("--eval-every", type=nonnegative, default=10_000,
+                   help="env steps between evaluations (0: only at the end)")
     p.add_argument("--chunk", type=positive, default=1_000, help="steps per jitted chunk")
-    p.add_argument("--out", type=Path, default=Path("runs/cartpole"))
+    p.add_argument("--out", type=Path, default=Path("runs/cartpole"), help="run folder")
     p.add_argument("--resume", type=Path, help="continue the run in this folder")
-    p.add_argument("--no-tensorboard", action="store_true")
+    p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
     return p
 
 
@@ -83,11 +89,13 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     return config
 
 
-def main() -> int:
-    args = parser().parse_args()
+def main(argv: list[str] | None = None) -> int:
+    p = parser()
+    args = p.parse_args(argv)
     from qrl.train.runner import run
 
     if args.resume:
+        refuse_changes_on_resume(p, argv)
         out = args.resume
         config = RunConfig.load(out)
     else:

@@ -13,15 +13,19 @@ import json
 from pathlib import Path
 
 from experiments._cli import (
+    RESUME_NOTE,
     Parser,
     add_agent_flags,
     add_conv_flag,
     add_engine_flag,
     add_shots_flag,
     agent_from_args,
+    description,
     guarded,
+    nonnegative,
     positive,
     print_config,
+    refuse_changes_on_resume,
 )
 from qrl.agents.config import DDQNConfig
 from qrl.envs.jax_envs import MINATAR_GAMES, minatar_id, n_actions
@@ -45,33 +49,35 @@ SMALL_FRAME_NETWORKS = ("minatar", "minatar-small", "classical-small")
 
 
 def parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m experiments.minatar", description=__doc__.splitlines()[0])
+    p = Parser(prog="python -m experiments.minatar", description=description(__doc__),
+               epilog=RESUME_NOTE)
     p.add_argument("--game", default="breakout",
-                   help=f"MinAtar game: {', '.join(MINATAR_GAMES)} (default %(default)s)")
+                   help=f"MinAtar game: {', '.join(MINATAR_GAMES)}")
     p.add_argument("--variant", default="C5Q",
                    help="hybrid {D|C}<qubits>{D|Q}, minatar, minatar-small or classical-small")
     p.add_argument("--arch", default="paper", choices=ARCHITECTURES)
     p.add_argument("--symbol-order", default="circuit", choices=SYMBOL_ORDERS,
                    help="tfq_sorted: the released code's string-sorted symbol binding")
     p.add_argument("--seeds", type=positive, default=3)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=nonnegative, default=0, help="base seed")
     p.add_argument("--steps", type=positive, default=60_000, help="env steps per seed")
     p.add_argument("--envs", type=positive, default=4, help="parallel envs per seed")
     add_agent_flags(p, MINATAR_AGENT)
     p.add_argument("--buffer-size", type=positive, default=MINATAR_AGENT.buffer_size,
-                   help="replay capacity in transitions per seed (default %(default)s); one "
+                   help="replay capacity in transitions per seed; one "
                         "of at least --steps never overwrites, so it trains the same")
     p.add_argument("--epsilon-steps", type=positive, default=MINATAR_AGENT.epsilon_duration,
-                   help="env steps of the linear epsilon decay 1 -> 0.05 (default %(default)s)")
+                   help="env steps of the linear epsilon decay 1 -> 0.05")
     p.add_argument("--output-scaling", action="store_true")
     add_shots_flag(p)
     add_engine_flag(p)
     add_conv_flag(p)
-    p.add_argument("--eval-every", type=positive, default=10_000)
-    p.add_argument("--chunk", type=positive, default=1_000)
-    p.add_argument("--out", type=Path, default=Path("runs/minatar"))
-    p.add_argument("--resume", type=Path)
-    p.add_argument("--no-tensorboard", action="store_true")
+    p.add_argument("--eval-every", type=nonnegative, default=10_000,
+                   help="env steps between evaluations (0: only at the end)")
+    p.add_argument("--chunk", type=positive, default=1_000, help="steps per jitted chunk")
+    p.add_argument("--out", type=Path, default=Path("runs/minatar"), help="run folder")
+    p.add_argument("--resume", type=Path, help="continue the run in this folder")
+    p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
     return p
 
 
@@ -100,11 +106,13 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     return config
 
 
-def main() -> int:
-    args = parser().parse_args()
+def main(argv: list[str] | None = None) -> int:
+    p = parser()
+    args = p.parse_args(argv)
     from qrl.train.runner import run
 
     if args.resume:
+        refuse_changes_on_resume(p, argv)
         config = RunConfig.load(args.resume)
         out = args.resume
     else:

@@ -64,7 +64,10 @@ class DDQNConfig:
     frame_skip: int = 4  # emulator frames per agent step
 
     def __post_init__(self) -> None:
-        """Reject unknown choices and out-of-range numbers with one clear line."""
+        """Reject wrong types, unknown choices and out-of-range numbers with one clear line."""
+        from qrl.train.validate import check_types, in_range
+
+        check_types(self, "agent")
         for name, allowed in CHOICES.items():
             value = getattr(self, name)
             if value not in allowed:
@@ -82,6 +85,14 @@ class DDQNConfig:
             raise ConfigError(f"DDQNConfig.learning_starts={self.learning_starts}; use >= 0")
         if self.max_grad_norm is not None and self.max_grad_norm <= 0:
             raise ConfigError(f"DDQNConfig.max_grad_norm={self.max_grad_norm}; use > 0 or None")
+        for name in ("lr_start", "lr_end"):
+            in_range(f"agent.{name} (--lr/--lr-end)", getattr(self, name), 0.0, 1e3, lo_open=True)
+        for name in ("epsilon_start", "epsilon_end", "eval_epsilon"):
+            in_range(f"agent.{name}", getattr(self, name), 0.0, 1.0)
+        if self.epsilon_schedule == "multiplicative":
+            in_range("agent.epsilon_decay", self.epsilon_decay, 0.0, 1.0, lo_open=True)
+        if self.optimizer_eps is not None:
+            in_range("agent.optimizer_eps", self.optimizer_eps, 0.0, lo_open=True)
 
     @classmethod
     def paper(cls, **overrides) -> DDQNConfig:

@@ -1,9 +1,16 @@
-"""A run's whole config: one frozen dataclass, printed and saved with the run."""
+"""A run's whole config: one frozen dataclass, printed and saved with the run.
+
+config.json holds only the fields that apply to the run (no lr_end under a constant learning
+rate, no Atari options in a CartPole run, ...): a RunConfig keeps the defaults in those
+fields (`canonical`), so loading the file back gives the same RunConfig.  What the run
+resolved at its start (backend, device, versions, commit) is saved beside it under the
+top-level key "resolved", which `from_dict` ignores."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -12,6 +19,7 @@ from qrl.agents.config import DDQNConfig
 from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig
 from qrl.train.seed_axis import SEED_AXES
+from qrl.train.validate import MAX_CHUNK, MAX_FRAMES, SEED_LIMIT, check_types, in_range, max_seeds
 
 BACKENDS = ("jax", "atari", "gymnasium")
 ATARI_ENVS = ("vector", "python")
@@ -30,6 +38,37 @@ class EnvConfig:
     atari_env: str = "vector"     # "vector" (ale-py's C++ env) | "python" (resumes games exactly)
     episodic_life: bool = False   # Atari: a lost life is terminal for the TD target (Nature DQN)
     serve: bool = False           # Atari: FIRE right after a lost life (baselines' FireReset)
+
+    def __post_init__(self) -> None:
+        check_types(self, "env")
+
+
+ATARI_ONLY = ("sticky", "clip_reward", "atari_env", "episodic_life", "serve")
+"""EnvConfig fields only an Atari run reads."""
+
+
+def unused_agent_fields(agent: DDQNConfig) -> tuple[str, ...]:
+    """The DDQNConfig fields `agent`'s own choices leave unread."""
+    unused = []
+    if agent.lr_schedule == "constant":
+        unused += ["lr_end", "lr_decay_frames"]
+    unused += ["epsilon_decay"] if agent.epsilon_schedule == "linear" else ["epsilon_duration"]
+    if agent.target_update == "hard":
+        unused.append("tau")
+    if agent.target_update == "soft":
+        unused.append("target_period")
+    return tuple(unused)
+
+
+def unused_env_fields(env: EnvConfig) -> tuple[str, ...]:
+    """The EnvConfig fields a run on `env`'s backend leaves unread."""
+    return () if env.backend == "atari" else ATARI_ONLY
+
+
+def _defaults(obj: Any, names: tuple[str, ...]) -> Any:
+    """`obj` with the fields `names` reset to their class defaults."""
+    fields = {f.name: f.default for f in dataclasses.fields(obj) if f.name in names}
+    return dataclasses.replace(obj, **fields) if fields else obj
 
 
 @dataclass(frozen=True)
@@ -53,44 +92,103 @@ class RunConfig:
     seed_axis: str = "auto"       # auto | vmap | map | unroll: host-loop updates (seed_axis.py)
     buffer_note: str = ""         # how the replay size was chosen (Atari: --buffer auto's line)
 
+    def __post_init__(self) -> None:
+        """Types checked; fields that do not apply to this run hold their defaults."""
+        check_types(self, "config")
+        check_types(self.model, "model")
+        object.__setattr__(self, "env", _defaults(self.env, unused_env_fields(self.env)))
+        object.__setattr__(self, "agent", _defaults(self.agent, unused_agent_fields(self.agent)))
+        if self.env.backend == "jax":  # the seed axis is the host loop's
+            object.__setattr__(self, "seed_axis", "auto")
+
     @property
     def variant(self) -> str:
         return self.model.variant
 
     def to_dict(self) -> dict[str, Any]:
+        """The run's config as saved: only the fields that apply to it."""
         d = dataclasses.asdict(self)
+        for name in unused_env_fields(self.env):
+            d["env"].pop(name)
+        for name in unused_agent_fields(self.agent):
+            d["agent"].pop(name)
+        if self.env.backend == "jax":
+            d.pop("seed_axis")
+        if not self.buffer_note:
+            d.pop("buffer_note")
         d["variant"] = self.model.variant
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RunConfig:
+        """A RunConfig from `to_dict`'s form (a missing field takes its default; an unknown
+        field or a wrong type is a ConfigError); the top-level "resolved" is ignored."""
+        if not isinstance(d, dict):
+            raise ConfigError(f"a run config must be a JSON object, got {type(d).__name__}")
         d = dict(d)
         d.pop("variant", None)
-        return cls(env=EnvConfig(**d.pop("env")), model=ModelConfig(**d.pop("model")),
-                   agent=DDQNConfig(**d.pop("agent")), **d)
+        d.pop("resolved", None)
+        parts = {}
+        for name, kind in (("env", EnvConfig), ("model", ModelConfig), ("agent", DDQNConfig)):
+            part = d.pop(name, {})
+            if not isinstance(part, dict):
+                raise ConfigError(f"config {name!r} must be a JSON object, got {part!r}")
+            known = {f.name for f in dataclasses.fields(kind)}
+            unknown = sorted(set(part) - known)
+            if unknown:
+                raise ConfigError(f"unknown {name} field(s) {', '.join(unknown)} in the config")
+            parts[name] = kind(**part)
+        unknown = sorted(set(d) - {f.name for f in dataclasses.fields(cls)})
+        if unknown:
+            raise ConfigError(f"unknown config field(s) {', '.join(unknown)}")
+        return cls(**parts, **d)
 
-    def save(self, out: Path) -> None:
+    def save(self, out: Path, resolved: dict[str, Any] | None = None) -> None:
+        """Write config.json (with `resolved` under its own key when given)."""
         out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        d = self.to_dict()
+        if resolved:
+            d["resolved"] = resolved
+        fd = os.open(out / "config.json",
+                     os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps(d, indent=2) + "\n")
 
     @classmethod
     def load(cls, out: Path) -> RunConfig:
         path = Path(out) / "config.json"
+        if path.is_symlink():
+            raise ConfigError(f"{path} is a symbolic link; a run folder's files must be plain "
+                              "files")
         if not path.is_file():
             raise ConfigError(f"no run folder at {out} (missing config.json); check the path")
         try:
             return cls.from_dict(json.loads(path.read_text()))
-        except ConfigError:
-            raise
         except (json.JSONDecodeError, TypeError, KeyError, ValueError) as err:
-            raise ConfigError(f"{path} is not a qrl run config ({err}); start a new run") from None
+            first = str(err).splitlines()[0] if str(err) else type(err).__name__
+            raise ConfigError(f"{path} is not a valid qrl run config: {first}; fix it or "
+                              "start a new run") from None
 
     def check(self) -> None:
-        """One-line errors for impossible settings."""
-        if self.seeds < 1:
-            raise ConfigError(f"--seeds must be at least 1, got {self.seeds}")
-        if self.total_frames < 1:
-            raise ConfigError(f"--frames/--steps must be positive, got {self.total_frames}")
+        """One-line errors for impossible settings (ranges; types are checked on creation)."""
+        in_range("seeds (--seeds)", self.seeds, 1, max_seeds(),
+                 hint=" (each seed holds files open; run more seeds as separate runs)")
+        in_range("seed (--seed)", self.seed, 0, SEED_LIMIT - self.seeds * self.env.num_envs,
+                 hint=" (seed + seeds x envs must stay in the 31-bit PRNG seed range)")
+        in_range("total_frames (--frames/--steps)", self.total_frames, 1, MAX_FRAMES)
+        in_range("chunk_steps (--chunk)", self.chunk_steps, 1, MAX_CHUNK,
+                 hint=" (a chunk's outputs are held in memory at once)")
+        in_range("eval_every_frames (--eval-every)", self.eval_every_frames, 0, MAX_FRAMES,
+                 hint=" (0: evaluate only at the end)")
+        in_range("eval_episodes", self.eval_episodes, 1, 10_000)
+        in_range("eval_max_steps (--eval-max-steps)", self.eval_max_steps, 1, MAX_FRAMES)
+        in_range("checkpoint_every_chunks", self.checkpoint_every_chunks, 1, MAX_FRAMES)
+        in_range("checkpoint_minutes (--checkpoint-minutes)", self.checkpoint_minutes, 0,
+                 hint=" (0: off)")
+        in_range("env.num_envs (--envs)", self.env.num_envs, 1, 4_096)
+        in_range("env.sticky (--sticky)", self.env.sticky, 0.0, 1.0)
+        if self.env.max_episode_steps is not None:
+            in_range("env.max_episode_steps", self.env.max_episode_steps, 1, MAX_FRAMES)
         if self.env.backend not in BACKENDS:
             raise ConfigError(f"unknown env backend {self.env.backend!r}; valid: {BACKENDS}")
         if self.env.atari_env not in ATARI_ENVS:
@@ -99,9 +197,3 @@ class RunConfig:
         if self.seed_axis not in SEED_AXES:
             raise ConfigError(f"unknown --seed-axis {self.seed_axis!r}; valid: "
                              f"{', '.join(SEED_AXES)}")
-        if self.env.num_envs < 1:
-            raise ConfigError(f"--envs must be at least 1, got {self.env.num_envs}")
-        if self.chunk_steps < 1 or self.checkpoint_every_chunks < 1:
-            raise ConfigError("chunk_steps and checkpoint_every_chunks must be positive")
-        if self.checkpoint_minutes < 0:
-            raise ConfigError(f"--checkpoint-minutes must be >= 0, got {self.checkpoint_minutes}")

@@ -1,36 +1,120 @@
-"""Start or resume a run: pick the loop for the env backend, save the config first."""
+"""Start or resume a run: check and build everything first, lock the folder, save the config,
+then pick the loop for the env backend.  A start that fails before its first checkpoint
+leaves nothing behind that it created."""
 
 from __future__ import annotations
 
+import os
+import shutil
+import sys
 from pathlib import Path
 from typing import Any
 
 from qrl.errors import ConfigError
+from qrl.train import config_record
 from qrl.train.config import RunConfig
+from qrl.train.control import Diverged, Interrupted
+from qrl.train.lock import RunLock
+from qrl.train.preflight import preflight
 
 
-def prepare_out(config: RunConfig, out: Path, resume: bool) -> None:
+def prepare_out(config: RunConfig, out: Path, resume: bool,
+                resolved: dict[str, Any] | None = None) -> None:
     """A fresh run refuses a folder that already holds a run; a resume needs one."""
     out = Path(out)
     if resume:
         if not (out / "config.json").is_file():
             raise ConfigError(f"--resume {out}: no run there (missing config.json)")
         return
-    if (out / "config.json").exists():
+    if (out / "config.json").exists() or (out / "config.json").is_symlink():
         raise ConfigError(f"{out} already holds a run; continue it with --resume {out}, "
-                         "or choose another --out")
-    config.save(out)
+                          "or choose another --out")
+    config.save(out, resolved)
+
+
+def make_folder(out: Path) -> Path | None:
+    """Create `out` (and missing parents); the topmost folder created, None if it existed.
+    A file in the way or an unwritable parent is one ConfigError line."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file, not a folder; choose another --out")
+    top = None
+    for folder in (*reversed(out.parents), out):
+        if not folder.exists():
+            top = top or folder
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"cannot create the run folder {out} ({err.strerror}); choose a "
+                          "writable --out") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise ConfigError(f"the run folder {out} is not writable; choose a writable --out")
+    return top
+
+
+def has_checkpoint(out: Path) -> bool:
+    folder = out / "checkpoints"
+    try:
+        return folder.is_dir() and any(folder.iterdir())
+    except OSError:
+        return False
+
+
+def remove_created(out: Path, top: Path | None, before: set[str]) -> None:
+    """Undo a failed start: the folders it created, else the entries it added to `out`."""
+    if top is not None:
+        shutil.rmtree(top, ignore_errors=True)
+        return
+    for name in set(os.listdir(out)) - before:
+        path = out / name
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+
+
+def start(config: RunConfig, out: Path, resume: bool,
+          resolved: dict[str, Any] | None) -> None:
+    """Save (fresh) or re-check (resume) the config and record it in the folder's history."""
+    prepare_out(config, out, resume, resolved)
+    if not resume:
+        config_record.append(out, config, "start")
+        return
+    edits = config_record.hand_edits(out, config)
+    for name, (old, new) in edits.items():
+        print(f"config.json was edited since the last start: {name} {old!r} -> {new!r}; "
+              f"applying it (recorded in {config_record.HISTORY})", file=sys.stderr)
+    config_record.append(out, config, "resume", edits)
 
 
 def run(config: RunConfig, out: Path, resume: bool = False, **kwargs: Any) -> dict[str, Any]:
     """Train per `config` into `out` and return results.json's content."""
-    config.check()
+    from qrl.train.provenance import resolved
+
+    preflight(config)  # every refusal before anything is written
     out = Path(out)
-    prepare_out(config, out, resume)
-    if config.env.backend == "jax":
-        from qrl.train.jax_loop import train_jax
+    if resume and not (out / "config.json").is_file():
+        raise ConfigError(f"--resume {out}: no run there (missing config.json)")
+    top = make_folder(out)
+    before = set(os.listdir(out))
+    lock = RunLock(out)
+    try:
+        lock.acquire()
+        start(config, out, resume, None if resume else resolved())
+        if config.env.backend == "jax":
+            from qrl.train.jax_loop import train_jax
 
-        return train_jax(config, out, resume, **kwargs)
-    from qrl.train.host_loop import train_host
+            return train_jax(config, out, resume, **kwargs)
+        from qrl.train.host_loop import train_host
 
-    return train_host(config, out, resume, **kwargs)
+        return train_host(config, out, resume, **kwargs)
+    except (Interrupted, Diverged):
+        raise
+    except BaseException as err:
+        locked_out = isinstance(err, ConfigError) and lock.fd is None
+        if not resume and not has_checkpoint(out) and not locked_out:
+            lock.release()
+            remove_created(out, top, before)
+        raise
+    finally:
+        lock.release()
+
