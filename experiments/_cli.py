@@ -8,6 +8,7 @@ import json
 import math
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from qrl.agents.config import CHOICES
 from qrl.errors import ConfigError
@@ -70,56 +71,56 @@ def print_config(config) -> None:
     print("config: " + json.dumps(config.to_dict()), file=sys.stderr)
 
 
+def start_run(config, out, resume: bool, note: str = "") -> dict:
+    """Check and build everything first (refusals are one line and nothing is written or
+    printed before them), then print `note` and the config and run; results.json's content."""
+    from qrl.train.preflight import preflight
+    from qrl.train.runner import check_out, run
+
+    def announce() -> None:
+        if note:
+            print(note, file=sys.stderr)
+        print_config(config)
+
+    check_out(Path(out), resume)
+    preflight(config)
+    return run(config, out, resume=resume, checked=True, announce=announce)
+
+
+def _number(text: str, kind: type, what: str, ok: Callable[[float], bool]):
+    """argparse type helper: `text` as `kind` (underscores allowed) if `ok`, else one line."""
+    try:
+        value = kind(text.replace("_", "")) if kind is int else kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if not (math.isfinite(value) and ok(value)):
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+    return value
+
+
 def positive(text: str) -> int:
     """argparse type: an integer >= 1 (underscores allowed)."""
-    try:
-        value = int(text.replace("_", ""))
-    except ValueError:
-        raise ConfigError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise ConfigError(f"expected a positive integer, got {text!r}")
-    return value
+    return _number(text, int, "an integer >= 1", lambda v: v >= 1)
 
 
 def nonnegative(text: str) -> int:
     """argparse type: an integer >= 0 (underscores allowed)."""
-    try:
-        value = int(text.replace("_", ""))
-    except ValueError:
-        raise ConfigError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise ConfigError(f"expected an integer >= 0, got {text!r}")
-    return value
+    return _number(text, int, "an integer >= 0", lambda v: v >= 0)
 
 
 def positive_float(text: str) -> float:
     """argparse type: a finite number > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise ConfigError(f"expected a number > 0, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise ConfigError(f"expected a finite number > 0, got {text!r}")
-    return value
+    return _number(text, float, "a finite number > 0", lambda v: v > 0)
 
 
 def nonnegative_float(text: str) -> float:
     """argparse type: a finite number >= 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise ConfigError(f"expected a number >= 0, got {text!r}") from None
-    if not (math.isfinite(value) and value >= 0):
-        raise ConfigError(f"expected a finite number >= 0, got {text!r}")
-    return value
+    return _number(text, float, "a finite number >= 0", lambda v: v >= 0)
 
 
 def probability(text: str) -> float:
     """argparse type: a number in [0, 1]."""
-    value = nonnegative_float(text)
-    if value > 1:
-        raise ConfigError(f"expected a probability in [0, 1], got {text!r}")
-    return value
+    return _number(text, float, "a probability in [0, 1]", lambda v: 0 <= v <= 1)
 
 
 def description(doc: str | None) -> str:

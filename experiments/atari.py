@@ -26,9 +26,9 @@ from experiments._cli import (
     nonnegative,
     nonnegative_float,
     positive,
-    print_config,
     probability,
     refuse_changes_on_resume,
+    start_run,
 )
 from qrl.agents.config import DDQNConfig
 from qrl.errors import ConfigError
@@ -93,7 +93,7 @@ def parser() -> argparse.ArgumentParser:
                    help="frames between evaluations (0: only at the end)")
     p.add_argument("--eval-episodes", type=positive, default=5)
     p.add_argument("--eval-max-steps", type=positive,
-                   help="agent steps per evaluation episode (default: min(27000, run/4))")
+                   help="agent steps per evaluation episode (None: min(27000, run/4))")
     p.add_argument("--seed-axis", default="auto", choices=SEED_AXES,
                    help="run the seeds' updates batched (vmap) or one by one (map: in a loop, "
                         "unroll: unrolled); auto: on a CPU map for 14+ qubits, unroll for "
@@ -103,7 +103,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-minutes", type=nonnegative_float, default=15.0,
                    help="also checkpoint after this many minutes of wall time (0: off)")
     p.add_argument("--out", type=Path,
-                   help="run folder (default: runs/<variant>-<game>)")
+                   help="run folder (None: runs/<variant>-<game>)")
     p.add_argument("--resume", type=Path, help="continue the run in this folder")
     p.add_argument("--dry-run", action="store_true", help="build the model, print its sizes")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
@@ -184,8 +184,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.dry_run:
         print(json.dumps(dry_run(args)))
         return 0
-    from qrl.train.runner import run
-
     if args.resume:
         refuse_changes_on_resume(p, argv)
         out = args.resume
@@ -193,9 +191,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         config = config_from_args(args)
         out = args.out or Path("runs") / f"{args.variant.lower()}-{args.game}"
-        print(config.buffer_note, file=sys.stderr)
-    print_config(config)
-    results = run(config, out, resume=bool(args.resume))
+    note = "" if args.resume else config.buffer_note
+    results = start_run(config, out, resume=bool(args.resume), note=note)
     print(json.dumps(results))
     print(f"run folder: {out}  (plot: python -m experiments.plot {out})", file=sys.stderr)
     return 0

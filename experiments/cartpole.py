@@ -22,8 +22,8 @@ from experiments._cli import (
     guarded,
     nonnegative,
     positive,
-    print_config,
     refuse_changes_on_resume,
+    start_run,
 )
 from qrl.agents.config import DDQNConfig
 from qrl.errors import ConfigError
@@ -54,7 +54,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=nonnegative, default=0, help="base seed")
     p.add_argument("--steps", type=positive, default=100_000, help="env steps per seed")
     p.add_argument("--envs", type=positive,
-                   help="parallel envs per seed (default 4; 1 with --env gymnasium)")
+                   help="parallel envs per seed (None: 4, or 1 with --env gymnasium)")
     p.add_argument("--env", default="jax", choices=["jax", "gymnasium"])
     p.add_argument("--diff", default="adjoint",
                    choices=DIFF_METHODS)
@@ -92,8 +92,6 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 def main(argv: list[str] | None = None) -> int:
     p = parser()
     args = p.parse_args(argv)
-    from qrl.train.runner import run
-
     if args.resume:
         refuse_changes_on_resume(p, argv)
         out = args.resume
@@ -101,8 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         out = args.out
         config = config_from_args(args)
-    print_config(config)
-    results = run(config, out, resume=bool(args.resume))
+    results = start_run(config, out, resume=bool(args.resume))
     print(json.dumps(results))
     return 0
 

@@ -20,6 +20,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from experiments._cli import Parser as CLIParser
+from experiments._cli import description
 from qrl.studies.gradient_variance_report import plot_depth_sweep, plot_variance, write_csv
 
 DEFAULT_QUBITS = [2, 4, 6, 8, 10, 12]
@@ -28,8 +30,9 @@ DEFAULT_DEPTH = "auto"
 PROG = "gradient_variance"
 
 
-class Parser(argparse.ArgumentParser):
-    """argparse that reports a bad argument in one line on stderr and exits 2."""
+class Parser(CLIParser):
+    """argparse that reports a bad argument in one line on stderr and exits 2 (defaults
+    shown in --help)."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
         fail(message)
@@ -55,7 +58,7 @@ def parse_depth(text: str) -> int | str:
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     """The command line."""
-    p = Parser(prog=f"python -m experiments.{PROG}", description=__doc__.splitlines()[0])
+    p = Parser(prog=f"python -m experiments.{PROG}", description=description(__doc__))
     p.add_argument("--qubits", type=int, nargs="+", default=DEFAULT_QUBITS)
     p.add_argument("--samples", type=int, default=200, help="random draws per qubit count")
     p.add_argument("--depth", type=parse_depth, default=DEFAULT_DEPTH,
@@ -70,7 +73,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--depth-sweep", type=int, nargs="*", default=[], metavar="DEPTH",
                    help="also sweep McClean depths at --sweep-qubits")
     p.add_argument("--sweep-qubits", type=int, nargs="+", default=None,
-                   help="qubit counts of the depth sweep (default: those of --qubits)")
+                   help="qubit counts of the depth sweep (None: those of --qubits)")
     p.add_argument("--out", type=Path, default=Path("runs/gradvar"))
     p.add_argument("--no-progress", action="store_true")
     return p.parse_args(argv)

@@ -24,8 +24,8 @@ from experiments._cli import (
     guarded,
     nonnegative,
     positive,
-    print_config,
     refuse_changes_on_resume,
+    start_run,
 )
 from qrl.agents.config import DDQNConfig
 from qrl.envs.jax_envs import MINATAR_GAMES, minatar_id, n_actions
@@ -109,8 +109,6 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 def main(argv: list[str] | None = None) -> int:
     p = parser()
     args = p.parse_args(argv)
-    from qrl.train.runner import run
-
     if args.resume:
         refuse_changes_on_resume(p, argv)
         config = RunConfig.load(args.resume)
@@ -118,8 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         config = config_from_args(args)
         out = args.out
-    print_config(config)
-    print(json.dumps(run(config, out, resume=bool(args.resume))))
+    print(json.dumps(start_run(config, out, resume=bool(args.resume))))
     return 0
 
 

@@ -7,13 +7,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from experiments._cli import Parser, guarded
+from experiments._cli import Parser, description, guarded
 from qrl.analysis.minatar_games import game_rows, markdown
 from qrl.errors import ConfigError
 
 
 def main() -> int:
-    p = Parser(prog="python -m experiments.minatar_games", description=__doc__.splitlines()[0])
+    p = Parser(prog="python -m experiments.minatar_games", description=description(__doc__))
     p.add_argument("root", type=Path, help="folder holding the run folders")
     args = p.parse_args()
     if not args.root.is_dir():

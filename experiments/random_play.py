@@ -6,13 +6,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from experiments._cli import Parser, guarded, positive
+from experiments._cli import Parser, description, guarded, positive
 from qrl.analysis.random_play import random_play
 from qrl.envs.atari import check_game
 
 
 def main() -> int:
-    p = Parser(prog="python -m experiments.random_play", description=__doc__.splitlines()[0])
+    p = Parser(prog="python -m experiments.random_play", description=description(__doc__))
     p.add_argument("--game", default="breakout")
     p.add_argument("--games", type=positive, default=400, help="finished games to average")
     p.add_argument("--envs", type=positive, default=8, help="emulators played in parallel")

@@ -6,13 +6,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from experiments._cli import Parser, guarded
+from experiments._cli import Parser, description, guarded
 from qrl.analysis.shots_study import figure, markdown, row
 from qrl.errors import ConfigError
 
 
 def main() -> int:
-    p = Parser(prog="python -m experiments.shots_study", description=__doc__.splitlines()[0])
+    p = Parser(prog="python -m experiments.shots_study", description=description(__doc__))
     p.add_argument("runs", nargs="+", help="LABEL=RUN_DIR, e.g. N=100=runs/shots-100")
     p.add_argument("--figure", type=Path, help="write the figure here (PNG)")
     args: argparse.Namespace = p.parse_args()

@@ -13,6 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from experiments._cli import HelpFormatter
 from qrl.sweep.plan import (
     PROTOCOLS,
     estimate_hours,
@@ -26,7 +27,7 @@ from qrl.sweep.plan import (
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line."""
     p = argparse.ArgumentParser(prog="python -m experiments.sweep", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+                                formatter_class=HelpFormatter)
     p.add_argument("--protocol", choices=tuple(PROTOCOLS), default="paper",
                    help="paper: 10M frames, 5 seeds; smoke: 20k frames, 2 seeds")
     p.add_argument("--extras", action="store_true",
@@ -39,7 +40,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--frames", type=int, default=None,
                    help="budget per seed for every job (env steps for CartPole)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per job")
-    p.add_argument("--out", default=None, help="sweep folder (default runs/<protocol>)")
+    p.add_argument("--out", default=None, help="sweep folder (None: runs/<protocol>)")
     p.add_argument("--dry-run", action="store_true", help="print the plan, run nothing")
     p.add_argument("--estimate-from", default=None, metavar="DIR",
                    help="print device-hours for the plan from the throughput of runs in DIR")

@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from experiments._cli import Parser, guarded
+from experiments._cli import Parser, description, guarded
 from qrl.analysis.symbol_order import (
     ARMS,
     TASKS,
@@ -129,7 +129,7 @@ def report(root: Path, figures: Path, tasks: list[str], common: bool = True) -> 
 
 
 def parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m experiments.symbol_order", description=__doc__.splitlines()[0])
+    p = Parser(prog="python -m experiments.symbol_order", description=description(__doc__))
     sub = p.add_subparsers(dest="command", required=True)
     names = [a.name for a in ARMS]
     for command in ("train", "study", "report"):

@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import shutil
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,19 @@ def prepare_out(config: RunConfig, out: Path, resume: bool,
         raise ConfigError(f"{out} already holds a run; continue it with --resume {out}, "
                           "or choose another --out")
     config.save(out, resolved)
+
+
+def check_out(out: Path, resume: bool) -> None:
+    """The cheap refusals of a run folder, before anything is built: a file in the way, a
+    fresh run into a folder that holds one, a resume of a folder that holds none."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file, not a folder; choose another --out")
+    config = out / "config.json"
+    if resume and not config.is_file():
+        raise ConfigError(f"--resume {out}: no run there (missing config.json)")
+    if not resume and (config.exists() or config.is_symlink()):
+        raise ConfigError(f"{out} already holds a run; continue it with --resume {out}, "
+                          "or choose another --out")
 
 
 def make_folder(out: Path) -> Path | None:
@@ -86,20 +100,25 @@ def start(config: RunConfig, out: Path, resume: bool,
     config_record.append(out, config, "resume", edits)
 
 
-def run(config: RunConfig, out: Path, resume: bool = False, **kwargs: Any) -> dict[str, Any]:
-    """Train per `config` into `out` and return results.json's content."""
+def run(config: RunConfig, out: Path, resume: bool = False, checked: bool = False,
+        announce: Callable[[], None] | None = None, **kwargs: Any) -> dict[str, Any]:
+    """Train per `config` into `out` and return results.json's content (`checked`: the
+    caller ran `preflight(config)` already; `announce` is called once the run has started,
+    after every refusal)."""
     from qrl.train.provenance import resolved
 
-    preflight(config)  # every refusal before anything is written
     out = Path(out)
-    if resume and not (out / "config.json").is_file():
-        raise ConfigError(f"--resume {out}: no run there (missing config.json)")
+    check_out(out, resume)
+    if not checked:
+        preflight(config)  # every refusal before anything is written
     top = make_folder(out)
     before = set(os.listdir(out))
     lock = RunLock(out)
     try:
         lock.acquire()
         start(config, out, resume, None if resume else resolved())
+        if announce is not None:
+            announce()
         if config.env.backend == "jax":
             from qrl.train.jax_loop import train_jax
 
