@@ -48,13 +48,6 @@ def guarded(main: Callable[[], int | None]) -> None:
         code = main()
     except ConfigError as err:
         fail(str(err).splitlines()[0] if str(err) else type(err).__name__)
-    except Exception as err:
-        found = disk_error(err)
-        if found is None:
-            raise
-        where = found.filename or "a file"
-        fail(f"cannot write {where}: {DISK_ERRORS[found.errno]}, then continue with --resume "
-             "(checkpoints already written are intact)")
     except Interrupted as err:
         print(f"interrupted: {err}; the checkpoint is saved, continue with --resume",
               file=sys.stderr)
@@ -63,6 +56,13 @@ def guarded(main: Callable[[], int | None]) -> None:
         print(f"diverged: {err}; the last good checkpoint is kept (resume with --resume, "
               "e.g. after lowering the learning rate in config.json)", file=sys.stderr)
         raise SystemExit(1) from None
+    except Exception as err:
+        found = disk_error(err)
+        if found is None:
+            raise
+        where = found.filename or "a file"
+        fail(f"cannot write {where}: {DISK_ERRORS[found.errno]}, then continue with --resume "
+             "(checkpoints already written are intact)")
     raise SystemExit(code or 0)
 
 

@@ -157,3 +157,16 @@ def test_real_entry_point_one_line_exit_2():
                           text=True, timeout=300)
     assert proc.returncode == 2
     assert len(proc.stderr.splitlines()) == 1 and "18 actions" in proc.stderr
+
+
+def test_a_stop_and_a_divergence_keep_their_exit_status(capsys):
+    """The disk-error handler must not swallow the stops (130) and divergences (1)."""
+    from qrl.train.control import Diverged, Interrupted
+
+    for err, code in ((Interrupted("stopped by signal 2"), 130), (Diverged("NaN"), 1)):
+        def main(err=err):
+            raise err
+
+        with pytest.raises(SystemExit) as exit_:
+            guarded(main)
+        assert exit_.value.code == code

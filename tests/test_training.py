@@ -77,7 +77,7 @@ def test_hybrid_cartpole_resume_equals_uninterrupted(tmp_path):
 
 
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
-    agent = dataclasses.replace(AGENT, lr_start=float("inf"), learning_starts=250)
+    agent = dataclasses.replace(AGENT, lr_start=1e30, learning_starts=250)  # inf is refused
     config = cartpole_config(agent=agent, checkpoint_every_chunks=1)
     with pytest.raises(Diverged, match="NaN"):
         run(config, tmp_path / "nan")
@@ -276,8 +276,10 @@ def test_sigint_checkpoints_and_resume_finishes(tmp_path):
     config = json.loads((out / "config.json").read_text())
     config["total_frames"] = 2_000  # finish quickly: the saved config is what a resume uses
     (out / "config.json").write_text(json.dumps(config))
-    done = cli("experiments.cartpole", "--resume", str(out), "--no-tensorboard")
+    done = cli("experiments.cartpole", "--resume", str(out))  # a resume takes no other flag
     assert done.returncode == 0, done.stderr[-1000:]
+    assert "config.json was edited since the last start: total_frames 400000 -> 2000" \
+        in done.stderr  # the hand edit is said and recorded
     assert json.loads((out / "results.json").read_text())["finished"]
 
 

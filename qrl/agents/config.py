@@ -86,7 +86,7 @@ class DDQNConfig:
         if self.max_grad_norm is not None and self.max_grad_norm <= 0:
             raise ConfigError(f"DDQNConfig.max_grad_norm={self.max_grad_norm}; use > 0 or None")
         for name in ("lr_start", "lr_end"):
-            in_range(f"agent.{name} (--lr/--lr-end)", getattr(self, name), 0.0, 1e3, lo_open=True)
+            in_range(f"agent.{name} (--lr/--lr-end)", getattr(self, name), 0.0, lo_open=True)
         for name in ("epsilon_start", "epsilon_end", "eval_epsilon"):
             in_range(f"agent.{name}", getattr(self, name), 0.0, 1.0)
         if self.epsilon_schedule == "multiplicative":
