@@ -124,12 +124,18 @@ def probability(text: str) -> float:
 
 
 def description(doc: str | None) -> str:
-    """A module docstring's first paragraph, whole (--help's description)."""
-    return (doc or "").strip().split("\n\n")[0]
+    """--help's description: the module's whole docstring (never cut mid-sentence)."""
+    return (doc or "").strip()
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """--help with every default shown and the description's line breaks kept."""
+    """--help with every default shown (not None or an off switch's False) and the
+    description's line breaks kept."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
 
 
 RESUME_NOTE = ("--resume R continues the run saved in R/config.json; flags that would change "
@@ -154,7 +160,7 @@ class Parser(argparse.ArgumentParser):
 
 
 def given_flags(p: argparse.ArgumentParser, argv: Sequence[str] | None) -> list[str]:
-    """The option strings the command line `argv` gave (None: sys.argv[1:])."""
+    """The option strings the command line `argv` gave (left out: sys.argv[1:])."""
     argv = sys.argv[1:] if argv is None else list(argv)
     options = {s: a for a in p._actions for s in a.option_strings}
     given = []
@@ -199,7 +205,7 @@ def add_shots_flag(p: argparse.ArgumentParser) -> None:
     """`--shots N`: every circuit readout an N-shot estimate, gradients by the parameter-shift
     rule on shots (qrl/quantum/shots.py); left out, readouts are exact."""
     p.add_argument("--shots", type=positive, default=None,
-                   help="N-shot readouts and shift-rule gradients on shots; left out, exact")
+                   help="N-shot readouts and shift-rule gradients on shots; left out: exact readouts")
 
 
 def add_engine_flag(p: argparse.ArgumentParser) -> None:

@@ -93,7 +93,7 @@ def parser() -> argparse.ArgumentParser:
                    help="frames between evaluations (0: only at the end)")
     p.add_argument("--eval-episodes", type=positive, default=5)
     p.add_argument("--eval-max-steps", type=positive,
-                   help="agent steps per evaluation episode (None: min(27000, run/4))")
+                   help="agent steps per evaluation episode (left out: min(27000, run/4))")
     p.add_argument("--seed-axis", default="auto", choices=SEED_AXES,
                    help="run the seeds' updates batched (vmap) or one by one (map: in a loop, "
                         "unroll: unrolled); auto: on a CPU map for 14+ qubits, unroll for "
@@ -103,7 +103,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-minutes", type=nonnegative_float, default=15.0,
                    help="also checkpoint after this many minutes of wall time (0: off)")
     p.add_argument("--out", type=Path,
-                   help="run folder (None: runs/<variant>-<game>)")
+                   help="run folder (left out: runs/<variant>-<game>)")
     p.add_argument("--resume", type=Path, help="continue the run in this folder")
     p.add_argument("--dry-run", action="store_true", help="build the model, print its sizes")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")

@@ -27,13 +27,13 @@ def main() -> int:
     p = Parser(prog="python -m experiments.atari_probe", description=description(__doc__))
     p.add_argument("runs", nargs="*", type=Path, help="Atari run folders (newest checkpoint)")
     p.add_argument("--random", action="store_true", help="also probe uniformly random play")
-    p.add_argument("--game", help="the game of --random (None: the first run's)")
+    p.add_argument("--game", help="the game of --random (left out: the first run's)")
     p.add_argument("--games", type=positive, default=20, help="finished games per policy")
     p.add_argument("--envs", type=positive, default=8, help="emulators played in parallel")
     p.add_argument("--epsilon", type=float, default=0.01,
                    help="exploration while probing (training's final epsilon: 0.01)")
     p.add_argument("--sticky", type=float, default=None,
-                   help="repeat-action probability (None: each run's own; random play: 0)")
+                   help="repeat-action probability (left out: each run's own; random play: 0)")
     p.add_argument("--run-seed", type=int, default=0, help="which of a run's seeds to play")
     p.add_argument("--seed", type=int, default=0, help="the probe's games and exploration")
     p.add_argument("--out", type=Path, help="also write every probe's games to this JSON file")

@@ -54,7 +54,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=nonnegative, default=0, help="base seed")
     p.add_argument("--steps", type=positive, default=100_000, help="env steps per seed")
     p.add_argument("--envs", type=positive,
-                   help="parallel envs per seed (None: 4, or 1 with --env gymnasium)")
+                   help="parallel envs per seed (left out: 4, or 1 with --env gymnasium)")
     p.add_argument("--env", default="jax", choices=["jax", "gymnasium"])
     p.add_argument("--diff", default="adjoint",
                    choices=DIFF_METHODS)

@@ -73,7 +73,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--depth-sweep", type=int, nargs="*", default=[], metavar="DEPTH",
                    help="also sweep McClean depths at --sweep-qubits")
     p.add_argument("--sweep-qubits", type=int, nargs="+", default=None,
-                   help="qubit counts of the depth sweep (None: those of --qubits)")
+                   help="qubit counts of the depth sweep (left out: those of --qubits)")
     p.add_argument("--out", type=Path, default=Path("runs/gradvar"))
     p.add_argument("--no-progress", action="store_true")
     return p.parse_args(argv)

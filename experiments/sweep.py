@@ -40,7 +40,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--frames", type=int, default=None,
                    help="budget per seed for every job (env steps for CartPole)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per job")
-    p.add_argument("--out", default=None, help="sweep folder (None: runs/<protocol>)")
+    p.add_argument("--out", default=None, help="sweep folder (left out: runs/<protocol>)")
     p.add_argument("--dry-run", action="store_true", help="print the plan, run nothing")
     p.add_argument("--estimate-from", default=None, metavar="DIR",
                    help="print device-hours for the plan from the throughput of runs in DIR")

@@ -132,8 +132,10 @@ def parser() -> argparse.ArgumentParser:
     p = Parser(prog="python -m experiments.symbol_order", description=description(__doc__))
     sub = p.add_subparsers(dest="command", required=True)
     names = [a.name for a in ARMS]
+    helps = {"train": "train one arm on one task", "study": "train the arms one by one",
+             "report": "figures and tables of the finished arms"}
     for command in ("train", "study", "report"):
-        s = sub.add_parser(command)
+        s = sub.add_parser(command, help=helps[command], description=helps[command])
         s.add_argument("--root", type=Path, default=ROOT, help="holds <task>-<arm> folders")
         if command == "train":
             s.add_argument("--task", required=True, choices=sorted(TASKS))
