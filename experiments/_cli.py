@@ -160,7 +160,7 @@ class Parser(argparse.ArgumentParser):
 
 
 def given_flags(p: argparse.ArgumentParser, argv: Sequence[str] | None) -> list[str]:
-    """The option strings the command line `argv` gave (left out: sys.argv[1:])."""
+    """The option strings the command line `argv` gave (None: sys.argv[1:])."""
     argv = sys.argv[1:] if argv is None else list(argv)
     options = {s: a for a in p._actions for s in a.option_strings}
     given = []
@@ -205,7 +205,7 @@ def add_shots_flag(p: argparse.ArgumentParser) -> None:
     """`--shots N`: every circuit readout an N-shot estimate, gradients by the parameter-shift
     rule on shots (qrl/quantum/shots.py); left out, readouts are exact."""
     p.add_argument("--shots", type=positive, default=None,
-                   help="N-shot readouts and shift-rule gradients on shots; left out: exact readouts")
+                   help="N-shot readouts and shift-rule gradients on shots; left out: exact")
 
 
 def add_engine_flag(p: argparse.ArgumentParser) -> None:
