@@ -12,6 +12,7 @@ typed `int` (-1 accepted); the seeds bound removed; the disk-error handler not f
 from __future__ import annotations
 
 import errno
+import json
 import os
 import subprocess
 import sys
@@ -94,7 +95,8 @@ def test_a_start_that_fails_after_the_folder_exists_removes_what_it_made(capsys,
     """The loop fails (an internal error keeps its traceback), before any checkpoint: the
     folder this process created is gone; in a folder that existed, only its own files go."""
     def boom(config, out, resume, **kwargs):
-        assert (out / "config.json").is_file()  # saved just before the loop
+        saved = json.loads((out / "config.json").read_text())  # saved just before the loop
+        assert {"backend", "device", "jax", "qrl", "commit"} <= set(saved["resolved"])
         (out / "metrics").mkdir()
         raise RuntimeError("internal")
 

@@ -147,7 +147,7 @@ def test_cli_game_reaches_the_run_config(monkeypatch, capsys, tmp_path):
 
     seen = {}
 
-    def fake_run(config, out, resume=False):
+    def fake_run(config, out, resume=False, **kwargs):
         seen["config"], seen["out"] = config, out
         return {"finished": True}
 

@@ -207,7 +207,7 @@ def test_cartpole_and_minatar_clis_take_the_symbol_order(monkeypatch, capsys, tm
     assert cartpole.config_from_args(cartpole.parser().parse_args([])).model.symbol_order \
         == "circuit"
     seen = {}
-    monkeypatch.setattr(runner, "run", lambda config, out, resume=False: seen.update(
+    monkeypatch.setattr(runner, "run", lambda config, out, resume=False, **kw: seen.update(
         config=config) or {"finished": True})
     monkeypatch.setattr(sys, "argv", ["minatar", "--arch", "released", "--symbol-order",
                                       "tfq_sorted", "--out", str(tmp_path / "m")])
