@@ -78,6 +78,16 @@ def test_out_naming_a_file_or_a_path_under_a_file(capsys, tmp_path):
     assert file.read_text() == "keep"
 
 
+@pytest.mark.parametrize("left", ["metrics", "checkpoints", "results.json"])
+def test_a_fresh_run_refuses_an_earlier_runs_files(capsys, tmp_path, left):
+    """Old metrics without a config.json: a new run there would append to them."""
+    out = tmp_path / "run"
+    (out / left).mkdir(parents=True)
+    code, err = cli(capsys, cartpole, "--variant", "mlp", "--steps", "100", "--out", out)
+    assert code == 2 and len(err) == 1 and f"holds {left} of an earlier run" in err[0], err
+    assert os.listdir(out) == [left]
+
+
 def test_unwritable_out_folder_is_one_line(capsys, tmp_path, monkeypatch):
     """An EACCES from creating the folder (simulated: the tests may run as root)."""
     def refuse(self, *a, **k):

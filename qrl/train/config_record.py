@@ -60,10 +60,13 @@ def last_record(out: Path) -> dict[str, Any] | None:
     return None
 
 
-def append(out: Path, config: RunConfig, event: str, edits: dict | None = None) -> None:
-    """Add one line for `event` ("start" or "resume") to the history (links not followed)."""
+def append(out: Path, config: RunConfig, event: str, edits: dict | None = None,
+           resolved: dict[str, Any] | None = None) -> None:
+    """Add one line for `event` ("start" or "resume") to the history (links not followed),
+    with what this process resolved (a resume may run on another device or commit)."""
     line = {"event": event, "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "sha256": file_sha256(Path(out) / "config.json"), "config": config.to_dict()}
+            "sha256": file_sha256(Path(out) / "config.json"), "config": config.to_dict(),
+            "resolved": resolved or {}}
     if edits:
         line["edited"] = {k: list(v) for k, v in edits.items()}
     fd = os.open(Path(out) / HISTORY,

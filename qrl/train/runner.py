@@ -33,6 +33,10 @@ def prepare_out(config: RunConfig, out: Path, resume: bool,
     config.save(out, resolved)
 
 
+RUN_FILES = ("metrics", "checkpoints", "results.json")
+"""What a run writes besides config.json: a fresh start refuses a folder holding any."""
+
+
 def check_out(out: Path, resume: bool) -> None:
     """The cheap refusals of a run folder, before anything is built: a file in the way, a
     fresh run into a folder that holds one, a resume of a folder that holds none."""
@@ -44,6 +48,11 @@ def check_out(out: Path, resume: bool) -> None:
     if not resume and (config.exists() or config.is_symlink()):
         raise ConfigError(f"{out} already holds a run; continue it with --resume {out}, "
                           "or choose another --out")
+    left = [name for name in RUN_FILES if (out / name).exists() or (out / name).is_symlink()]
+    if not resume and left:
+        raise ConfigError(f"{out} holds {', '.join(left)} of an earlier run but no config.json;"
+                          " a new run there would mix records: choose another --out or remove "
+                          "them")
 
 
 def make_folder(out: Path) -> Path | None:
@@ -89,15 +98,15 @@ def remove_created(out: Path, top: Path | None, before: set[str]) -> None:
 def start(config: RunConfig, out: Path, resume: bool,
           resolved: dict[str, Any] | None) -> None:
     """Save (fresh) or re-check (resume) the config and record it in the folder's history."""
-    prepare_out(config, out, resume, resolved)
+    prepare_out(config, out, resume, None if resume else resolved)
     if not resume:
-        config_record.append(out, config, "start")
+        config_record.append(out, config, "start", resolved=resolved)
         return
     edits = config_record.hand_edits(out, config)
     for name, (old, new) in edits.items():
         print(f"config.json was edited since the last start: {name} {old!r} -> {new!r}; "
               f"applying it (recorded in {config_record.HISTORY})", file=sys.stderr)
-    config_record.append(out, config, "resume", edits)
+    config_record.append(out, config, "resume", edits, resolved)
 
 
 def run(config: RunConfig, out: Path, resume: bool = False, checked: bool = False,
@@ -116,7 +125,7 @@ def run(config: RunConfig, out: Path, resume: bool = False, checked: bool = Fals
     lock = RunLock(out)
     try:
         lock.acquire()
-        start(config, out, resume, None if resume else resolved())
+        start(config, out, resume, resolved())
         if announce is not None:
             announce()
         if config.env.backend == "jax":
