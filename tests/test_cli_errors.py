@@ -2,11 +2,12 @@
 anything is written; a full disk or an unwritable path is one line too; --help answers
 without running anything and shows defaults.
 
-Bugs planted and caught here: the model built after config.json is written (a failed start
-left a folder); preflight not turning the builders' ValueError into a ConfigError (a
-traceback, exit 1); the config printed before the refusal (two lines); `--eval-every`
-typed `int` (-1 accepted); the seeds bound removed; the disk-error handler not following
-`__cause__`; the failed-start clean-up removing a folder that already held a checkpoint.
+Bugs planted and caught here (one at a time): the CLI skipping the preflight (the model
+built only inside the loop: a traceback); preflight not turning the builders' ValueError
+into a ConfigError (a traceback, exit 1); the config printed before the refusals (two
+lines); `--eval-every` typed `int` (-1 accepted); the seeds bound removed; the disk-error
+handler not following `__cause__`; the failed-start clean-up removing a folder that already
+held a checkpoint; the disk-error handler placed before the stop handler (SIGINT exit 1).
 """
 
 from __future__ import annotations

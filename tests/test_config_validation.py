@@ -1,10 +1,10 @@
 """config.json: only the fields that apply, what the run resolved under "resolved", a
 strict round trip, and every value type- and range-checked when it is loaded (--resume).
 
-Bugs planted and caught here: `to_dict` keeping lr_end under a constant schedule; the
-canonical defaults not filled (round trip unequal); `from_dict` accepting a string seeds or
-a float total_frames; bool accepted as an int; "resolved" read back as a config field;
-`git_commit` crashing outside a checkout.
+Bugs planted and caught here (one at a time): `to_dict` keeping the unused agent fields;
+the unused agent fields not reset to their defaults (configs differing only there unequal);
+bool accepted as an int; a float accepted for an int field; "resolved" read back as a
+config field; `git_commit` not checking `rev-parse`'s status outside a checkout.
 """
 
 from __future__ import annotations

@@ -2,10 +2,10 @@
 what a --resume may change: no flags (refused, one line), hand edits of config.json applied
 and recorded, or refused where the checkpoint depends on them.
 
-Bugs planted and caught here: the lock taken without LOCK_NB (the second process waits
-forever: the subprocess test times out), the lock file opened following links, the resume
-flags not checked, a hand edit not reported, an edit of `seeds` applied on resume, a start
-by a second process removing the first one's files.
+Bugs planted and caught here (one at a time): the lock taken without LOCK_NB (the second
+attempt waits forever: the run hangs, killed by `timeout`), the lock file opened following
+links, the resume flags not checked, hand edits never detected, the frozen-field list
+emptied (an edit of `seeds` or `buffer_size` applied on resume).
 """
 
 from __future__ import annotations
