@@ -12,11 +12,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from qrl.errors import ConfigError
 from qrl.train.checkpoint import Checkpoints
 from qrl.train.config import RunConfig
 from qrl.train.control import SaveTimer, progress
 from qrl.train.hardware_bill import hardware_bill
 from qrl.train.logger import RunLogger
+from qrl.train.safe_files import check_tree, write_text
 
 SOLVED_WINDOW = 100
 
@@ -29,7 +31,10 @@ class RunBook:
         self.out = Path(out)
         self.meta = dict(meta or {})
         offsets = self.meta.get("offsets")
+        if offsets is not None:
+            check_counters(self.meta, config.seeds)
         self.logger = RunLogger(self.out, config.seeds, config.tensorboard, offsets)
+        check_tree(self.out, "checkpoints")
         self.checkpoints = Checkpoints(self.out / "checkpoints")
         self.timer = SaveTimer(config.checkpoint_minutes)
         self.returns = [deque(maxlen=SOLVED_WINDOW) for _ in range(config.seeds)]
@@ -48,14 +53,28 @@ class RunBook:
                             f"{config.variant} {config.env.name}")
 
     def _reload_returns(self) -> None:
+        """The returns and evaluations of the kept records; their episode count must be the
+        checkpoint's (else the files and the checkpoint are not of one run)."""
         for k in range(self.config.seeds):
-            path = self.out / "metrics" / f"seed{k}.jsonl"
-            for line in path.read_text().splitlines():
-                rec = json.loads(line)
-                if rec.get("kind") == "train" and rec.get("episode_return") is not None:
-                    self.returns[k].append(rec["episode_return"])
-                elif rec.get("kind") == "eval":
-                    self.evals[k].append(rec["episode_return"])
+            name = self.out / "metrics" / f"seed{k}.jsonl"
+            train = 0
+            for n, line in enumerate(self.logger.lines(k), 1):
+                try:
+                    rec = json.loads(line)
+                    kind, value = rec.get("kind"), rec.get("episode_return")
+                except (ValueError, AttributeError):
+                    raise ConfigError(f"{name} line {n} is not a JSON record; the run folder "
+                                      "was altered: start a new run") from None
+                if kind == "train":
+                    train += 1
+                    if value is not None:
+                        self.returns[k].append(value)
+                elif kind == "eval":
+                    self.evals[k].append(value)
+            if train != self.episodes[k]:
+                raise ConfigError(f"{name} holds {train} training episodes where the "
+                                  f"checkpoint counted {self.episodes[k]}; the run folder was "
+                                  "altered: start a new run")
 
     def episode(self, seed: int, frames: int, episode_return: float, length: int,
                 extra: dict[str, Any]) -> None:
@@ -140,13 +159,40 @@ class RunBook:
             results["solved_at_frames"] = self.solved_at
             results["seeds_solved"] = sum(s is not None for s in self.solved_at)
         results["hardware_bill"] = self.bill(agent)
-        (self.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+        write_text(self.out, "results.json", json.dumps(results, indent=2) + "\n")
         return results
 
     def close(self) -> None:
         self.bar.close()
         self.logger.close()
         self.checkpoints.close()
+
+
+def _count(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool) and x >= 0
+
+
+def check_counters(meta: dict[str, Any], seeds: int) -> None:
+    """The host counters of a checkpoint's sidecar are of the right kinds and sizes (one
+    line, `ConfigError`, if not: the sidecar was altered)."""
+    checks = {
+        "step": _count(meta.get("step", 0)),
+        "frames": _count(meta.get("frames", 0)),
+        "next_eval": _count(meta.get("next_eval", 0)),
+        "episodes": isinstance(meta.get("episodes"), list) and len(meta["episodes"]) == seeds
+        and all(_count(e) for e in meta["episodes"]),
+        "solved_at": isinstance(meta.get("solved_at", [None] * seeds), list)
+        and len(meta.get("solved_at", [None] * seeds)) == seeds
+        and all(s is None or _count(s) for s in meta.get("solved_at", [None] * seeds)),
+        "wall_s": isinstance(meta.get("wall_s", 0.0), int | float)
+        and np.isfinite(meta.get("wall_s", 0.0)) and meta.get("wall_s", 0.0) >= 0,
+    }
+    bad = [name for name, ok in checks.items() if not ok]
+    if bad:
+        raise ConfigError(f"the checkpoint's saved {', '.join(bad)} "
+                          f"({', '.join(str(meta.get(b))[:40] for b in bad)}) are not valid "
+                          f"counters for {seeds} seed(s); the run folder was altered: start a "
+                          "new run")
 
 
 def diverged_seeds(loss: np.ndarray, params: Any) -> list[int]:

@@ -8,6 +8,7 @@ so a run of `total_frames` takes exactly ceil(total_frames / (E * frame_skip)) s
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -20,6 +21,7 @@ from qrl.train.bookkeeping import RunBook
 from qrl.train.checkpoint import Checkpoints
 from qrl.train.config import RunConfig
 from qrl.train.control import Diverged, Interrupted, stop_on_signals
+from qrl.train.divergence import KeepGood, health, params_of
 
 
 @dataclass(frozen=True)
@@ -90,6 +92,37 @@ def next_chunk(config: RunConfig, step: int, next_eval_step: int | None,
     return n
 
 
+def kept_message(book: RunBook, guard: KeepGood, skipped: str | None) -> str:
+    """What the NaN stop leaves to resume from, said as it is."""
+    latest = book.checkpoints.latest()
+    if latest is None:
+        return ("no checkpoint was kept (none was saved before the divergence): start again "
+                "with a lower learning rate")
+    h = guard.kept or {}
+    norm, loss = h.get("param_norm"), h.get("loss")
+    what = f"checkpoint {latest} is kept"
+    if norm is not None:
+        what += f" (finite parameters, norm {norm:.3g}"
+        what += f", mean TD loss {loss:.3g})" if loss is not None else ")"
+    if skipped:
+        what += f"; {skipped}"
+    return what + ": resume it with a lower learning rate in config.json"
+
+
+def once_per_step(episodes: list[Episode]) -> list[dict[str, float | None]]:
+    """Each episode's stats, with `updates` kept only by the first episode of its seed and
+    vector step (episodes ending together share one step's updates: summed over records,
+    each update counts once)."""
+    seen: set[tuple[int, int]] = set()
+    out = []
+    for ep in episodes:
+        key = (ep.seed, ep.step)
+        out.append(ep.stats if key not in seen or "updates" not in ep.stats
+                   else {**ep.stats, "updates": 0})
+        seen.add(key)
+    return out
+
+
 def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
           stop_after_steps: int | None = None) -> dict[str, Any]:
     """Run (or resume) `stepper` into `out` per `config`; returns results.json's content."""
@@ -115,6 +148,11 @@ def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
             stepper.restore(state, meta)
         ckpt.close()
     book = RunBook(config, out, meta or None)
+    guard = KeepGood(meta)
+    if guard.norm0 is None:  # a fresh run: judge by the initial parameters
+        guard.norm0 = health(params_of(stepper.state), []).param_norm or None
+    losses: list[float] = []  # TD losses logged since the last save
+    skipped: str | None = None
     step = int(meta.get("step", 0))
     every = config.eval_every_frames
     next_eval = int(meta.get("next_eval", every))
@@ -129,11 +167,15 @@ def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
                 frames = step * fps
                 if result.diverged:
                     raise Diverged(f"the TD loss or parameters became NaN/inf for seed(s) "
-                                   f"{result.diverged} by frame {frames}")
-                for ep in result.episodes:
-                    book.episode(ep.seed, ep.step * fps, ep.episode_return, ep.length,
-                                 {**ep.stats, "epsilon": ep.epsilon, "fps": round(book.fps, 1)})
+                                   f"{result.diverged} by frame {frames}; "
+                                   + kept_message(book, guard, skipped))
                 book.advance(frames)
+                for ep, stats in zip(result.episodes, once_per_step(result.episodes),
+                                     strict=True):
+                    book.episode(ep.seed, ep.step * fps, ep.episode_return, ep.length,
+                                 {**stats, "epsilon": ep.epsilon, "fps": round(book.fps, 1)})
+                    if ep.stats.get("td_loss") is not None or ep.stats.get("updates"):
+                        losses.append(ep.stats.get("td_loss"))
                 if every and frames >= next_eval:
                     book.evaluation(frames, stepper.evaluate(eval_seed(config, step)))
                     while next_eval <= frames:
@@ -141,8 +183,17 @@ def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
                 limit = stop_after_steps is not None and step >= stop_after_steps
                 if (step % save_every == 0 or step == total or stop or limit
                         or book.save_due()):
-                    book.save(step, stepper.state,
-                              {"step": step, "next_eval": next_eval, **stepper.save_meta()})
+                    h = health(params_of(stepper.state), losses)
+                    why = guard.why_not(h)
+                    if why is None:
+                        book.save(step, stepper.state,
+                                  {"step": step, "next_eval": next_eval, **guard.keep(h),
+                                   **stepper.save_meta()})
+                        losses, skipped = [], None
+                    elif skipped is None:
+                        skipped = f"step {step} was not saved: {why}"
+                        print(f"warning: {skipped}; the previous checkpoint stays the newest",
+                              file=sys.stderr)
                 if stop:
                     raise Interrupted(f"stopped by signal {stop.signal} at frame {frames}")
                 if limit:

@@ -1,4 +1,5 @@
-"""Per-seed JSON-lines metrics and TensorBoard scalars; truncatable to a checkpoint's offsets."""
+"""Per-seed JSON-lines metrics and TensorBoard scalars; truncated to a checkpoint's offsets
+(to nothing when a run starts or restarts without a checkpoint)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,10 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
+
+from qrl.errors import ConfigError
+from qrl.train.safe_files import check_tree, make_dirs, open_in
 
 
 def _clean(value: Any) -> Any:
@@ -21,27 +25,60 @@ def _clean(value: Any) -> Any:
 FLUSH_S = 10.0  # metrics reach the files at least this often (for plots of running runs)
 
 
+def seed_file(seed: int) -> str:
+    """A seed's metrics file, relative to the run folder."""
+    return f"metrics/seed{seed}.jsonl"
+
+
+def check_offset(f: IO[bytes], offset: object, name: str) -> int:
+    """`offset` if it is a byte count inside `f` at a line boundary, else a `ConfigError`."""
+    size = f.seek(0, 2)
+    ok = isinstance(offset, int) and not isinstance(offset, bool) and 0 <= offset <= size
+    if ok and offset > 0:
+        f.seek(offset - 1)
+        ok = f.read(1) == b"\n"
+    if not ok:
+        raise ConfigError(f"the checkpoint's saved offset {offset!r} does not fit {name} "
+                          f"({size} bytes, offsets end lines); the run folder was altered: "
+                          "start a new run")
+    return offset
+
+
 class RunLogger:
-    """Writes `metrics/seed{k}.jsonl` and, optionally, TensorBoard event files under `tb/`."""
+    """Writes `metrics/seed{k}.jsonl` and, optionally, TensorBoard event files under `tb/`.
+
+    The files keep the first `offsets[k]` bytes (a checkpoint's; all of them absent, none:
+    a run without a checkpoint starts its records afresh, never appending to old ones)."""
 
     def __init__(self, out: Path, seeds: int, tensorboard: bool = True,
                  offsets: list[int] | None = None, flush_s: float = FLUSH_S) -> None:
         self.flush_s, self._flushed = flush_s, time.monotonic()
-        self.dir = Path(out) / "metrics"
-        self.dir.mkdir(parents=True, exist_ok=True)
+        out = Path(out)
+        self.dir = make_dirs(out, "metrics")
+        if offsets is None:
+            offsets = [0] * seeds
+        if not isinstance(offsets, list) or len(offsets) != seeds:
+            raise ConfigError(f"the checkpoint's saved offsets {str(offsets)[:80]} do not "
+                              f"match {seeds} seed(s); the run folder was altered: start a "
+                              "new run")
         self._files = []
-        for k in range(seeds):
-            path = self.dir / f"seed{k}.jsonl"
-            f = open(path, "a+b")  # noqa: SIM115 - held open for the run
-            if offsets is not None:
-                f.truncate(offsets[k])
-            f.seek(0, 2)
-            self._files.append(f)
+        try:
+            for k in range(seeds):
+                self._files.append(open_in(out, seed_file(k), "a+b"))
+            keep = [check_offset(f, offsets[k], str(out / seed_file(k)))
+                    for k, f in enumerate(self._files)]  # all checked before any is cut
+            for f, offset in zip(self._files, keep, strict=True):
+                f.truncate(offset)
+                f.seek(0, 2)
+        except BaseException:
+            for f in self._files:
+                f.close()
+            raise
         self._tb = None
         if tensorboard:
             from tensorboardX import SummaryWriter
 
-            self._tb = SummaryWriter(str(Path(out) / "tb"))
+            self._tb = SummaryWriter(str(check_tree(out, "tb")))
 
     def log(self, seed: int, record: dict[str, Any]) -> None:
         """One JSON line for `seed`, and its numeric fields as scalars."""
@@ -61,6 +98,15 @@ class RunLogger:
         for f in self._files:
             f.flush()
         self._flushed = time.monotonic()
+
+    def lines(self, seed: int) -> list[bytes]:
+        """The lines written so far for `seed` (what a resume reloads)."""
+        f = self._files[seed]
+        f.flush()
+        f.seek(0)
+        data = f.read()
+        f.seek(0, 2)
+        return data.splitlines()
 
     def offsets(self) -> list[int]:
         """Bytes written per seed (saved with checkpoints so a resume can truncate)."""
