@@ -172,7 +172,12 @@ def make_figures(root: str | Path, out: str | Path, smooth: int = DEFAULT_SMOOTH
         if run.status != FINISHED:
             report.unfinished.append(describe(run))
     for spec in (*FIGURES, *other_games(chosen)):
-        path = draw_figure(spec, chosen, out, smooth, spread, report)
+        try:
+            path = draw_figure(spec, chosen, out, smooth, spread, report)
+        except (ValueError, OverflowError) as err:  # one malformed run: the others go on
+            line = str(err).strip().splitlines()[0][:200] if str(err).strip() else ""
+            report.notes.append(f"figure {spec.name} skipped: {type(err).__name__} {line}")
+            continue
         if path is not None:
             report.written.append(path)
     csv_path = find_gradient_csv(Path(gradient_variance) if gradient_variance else root)

@@ -9,10 +9,12 @@ from pathlib import Path
 import numpy as np
 
 from qrl.train.runs import (
+    ATARI_GAMES,
     config_game,
     load_config,
     load_metrics,
     load_results,
+    number,
     protocol_of,
     series,
 )
@@ -36,6 +38,7 @@ class LearningRow:
     last100: float | None                 # 100-episode mean at the newest episode
     evals: tuple[tuple[float, float], ...]  # (frames, mean evaluation return)
     final_eval: float | None              # the run's final evaluation (finished runs)
+    atari: bool = True                    # frames are emulator frames (else env steps)
 
     def ratio_to_random(self) -> float | None:
         if self.last100 is None or not self.random_play:
@@ -60,7 +63,7 @@ def learning_row(run_dir: str | Path, marks: tuple[float, ...]) -> LearningRow:
     config = load_config(run_dir)
     per_seed = load_metrics(run_dir)
     results = load_results(run_dir) or {}
-    reached = float(config.get("total_frames", 0)) if results.get("finished") else 0.0
+    reached = (number(config.get("total_frames")) or 0.0) if results.get("finished") else 0.0
     randoms, at, last, done, evals = [], [], [], [], {}
     for records in per_seed.values():
         f, r = (np.asarray(x) for x in series(records))
@@ -72,6 +75,9 @@ def learning_row(run_dir: str | Path, marks: tuple[float, ...]) -> LearningRow:
         for fe, re in zip(*series(records, kind="eval"), strict=True):
             evals.setdefault(fe, []).append(re)
     final = results.get("final_eval_return") if results.get("finished") else None
+    final = [x for x in final if number(x) is not None] if isinstance(final, list) else None
+    game = config_game(config) or "?"
+    atari = is_atari(config, game)
 
     def mean(values: list[float | None]) -> float | None:
         values = [v for v in values if v is not None]
@@ -79,14 +85,29 @@ def learning_row(run_dir: str | Path, marks: tuple[float, ...]) -> LearningRow:
 
     return LearningRow(
         run=run_dir.name, variant=str(config.get("variant", "?")),
-        game=config_game(config) or "?", protocol=protocol_of(config),
+        game=game, protocol=protocol_of(config) if atari else "-",
         seeds=len(per_seed), frames_done=min(done) if done else 0.0,
         random_play=mean(randoms),
         at_marks=tuple(mean([a[i] for a in at]) for i in range(len(marks))),
         last100=mean(last),
         evals=tuple((fe, float(np.mean(v))) for fe, v in sorted(evals.items())),
-        final_eval=float(np.mean(final)) if final else None,
+        final_eval=float(np.mean(final)) if final else None, atari=atari,
     )
+
+
+def is_atari(config: dict, game: str) -> bool:
+    """Whether a run played Atari (its frames are emulator frames and its agent settings
+    one of the Atari protocols); CartPole and MinAtar count environment steps."""
+    env = config.get("env")
+    backend = env.get("backend") if isinstance(env, dict) else None
+    if isinstance(backend, str):
+        return backend == "atari"
+    return game in ATARI_GAMES
+
+
+def amount(x: float, atari: bool) -> str:
+    """A frame count as the table shows it: millions of frames (Atari) or env steps."""
+    return f"{x / 1e6:.2f}M" if atari else f"{x:,.0f} steps"
 
 
 def markdown(rows: list[LearningRow], marks: tuple[float, ...]) -> str:
@@ -95,14 +116,16 @@ def markdown(rows: list[LearningRow], marks: tuple[float, ...]) -> str:
         return "" if x is None else f"{x:.2f}"
 
     heads = [f"{m / 1e6:g}M" for m in marks]
-    lines = ["| run | variant | protocol | frames | random | " + " | ".join(heads)
+    lines = ["| run | variant | protocol | frames (Atari) / steps | random | "
+             + " | ".join(heads)
              + " | last 100 | x random | evals (frames: return) | final eval |",
              "|" + "---|" * (9 + len(marks))]
     for r in rows:
         ratio = r.ratio_to_random()
-        evals = ", ".join(f"{fe / 1e6:.1f}M: {v:.1f}" for fe, v in r.evals)
+        evals = ", ".join(f"{fe / 1e6:.1f}M: {v:.1f}" if r.atari else f"{fe:,.0f}: {v:.1f}"
+                          for fe, v in r.evals)
         lines.append(
-            f"| {r.run} | {r.variant} | {r.protocol} | {r.frames_done / 1e6:.2f}M | "
+            f"| {r.run} | {r.variant} | {r.protocol} | {amount(r.frames_done, r.atari)} | "
             f"{num(r.random_play)} | " + " | ".join(num(a) for a in r.at_marks)
             + f" | {num(r.last100)} | {'' if ratio is None else f'{ratio:.1f}x'} | {evals} | "
             f"{num(r.final_eval)} |")

@@ -194,14 +194,20 @@ class AtariPyEnv(ClosingEnv):
         if len(state.get("ale", ())) != self.num_envs:
             raise ValueError(f"the saved env state holds {len(state.get('ale', ()))} games, "
                              f"this run has {self.num_envs}; resume with the same --seeds/--envs")
-        snapshots = [ale_py.ALEState(text_to_bytes(text)) for text in state["ale"]]
+        try:  # ale-py raises SystemError / RuntimeError on damaged bytes
+            snapshots = [ale_py.ALEState(text_to_bytes(text)) for text in state["ale"]]
+        except (SystemError, RuntimeError) as err:
+            raise ValueError(f"a saved emulator state is damaged ({err})") from None
         rngs = [json_to_rng(text) for text in state["rngs"]]
         stack = json_to_array(state["stack"])
         if stack.shape != self._stack.shape:
             raise ValueError(f"saved frame stacks of shape {stack.shape}, expected "
                              f"{self._stack.shape}")
         for ale, snapshot in zip(self._ales, snapshots, strict=True):
-            ale.restoreState(snapshot)
+            try:
+                ale.restoreState(snapshot)
+            except (SystemError, RuntimeError) as err:
+                raise ValueError(f"a saved emulator state is damaged ({err})") from None
         for rng, saved in zip(self._rngs, rngs, strict=True):
             rng.bit_generator.state = saved
         self._stack = stack.astype(np.uint8)

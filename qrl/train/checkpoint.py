@@ -1,8 +1,19 @@
-"""Orbax checkpoints of a whole training state, with a JSON sidecar of host-side counters."""
+"""Orbax checkpoints of a whole training state, with a JSON sidecar of host-side counters.
+
+Every step's files are checksummed (sha256) into `MANIFEST` inside the step's folder,
+written last and atomically: a step without it is an unfinished save, a file that does not
+match it is damage; either is one `ConfigError` naming the step and the one before it
+(`restore(..., step=N)`, the CLI's `--from-step N`). A folder none of whose steps has a
+manifest was written before checksums existed and is read unverified, with a warning.
+"""
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
+import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +23,36 @@ import orbax.checkpoint as ocp
 from qrl.errors import ConfigError
 
 logging.getLogger("absl").setLevel(logging.ERROR)
+
+MANIFEST = "qrl_sha256.json"
+_CHUNK = 1 << 22
+
+
+def file_sums(step_dir: Path) -> dict[str, str]:
+    """{relative path: sha256 hex} of every regular file under `step_dir` but the manifest
+    (a link or special file there is an error: checkpoints hold only plain files)."""
+    sums = {}
+    for path in sorted(step_dir.rglob("*")):
+        rel = path.relative_to(step_dir).as_posix()
+        if path.is_symlink() or not (path.is_dir() or path.is_file()):
+            raise ConfigError(f"{path} is a link or special file; a checkpoint holds only "
+                              "plain files (remove it)")
+        if path.is_file() and rel != MANIFEST:
+            digest = hashlib.sha256()
+            with open(path, "rb") as f:
+                while block := f.read(_CHUNK):
+                    digest.update(block)
+            sums[rel] = digest.hexdigest()
+    return sums
+
+
+def write_manifest(step_dir: Path) -> None:
+    """Checksum the step's files into MANIFEST (via a temporary file and a rename)."""
+    tmp = step_dir / (MANIFEST + ".tmp")
+    tmp.write_text(json.dumps({"sha256": file_sums(step_dir)}, indent=0))
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, step_dir / MANIFEST)
 
 
 class Checkpoints:
@@ -26,18 +67,66 @@ class Checkpoints:
         """The newest saved step, or None."""
         return self._manager.latest_step()
 
+    def steps(self) -> list[int]:
+        """Every saved step, oldest first."""
+        return sorted(self._manager.all_steps())
+
     def save(self, step: int, state: Any, meta: dict[str, Any]) -> None:
-        """Write a checkpoint and wait until it is on disk."""
+        """Write a checkpoint, wait until it is on disk, then its manifest."""
         args = ocp.args.Composite(state=ocp.args.StandardSave(state),
                                   meta=ocp.args.JsonSave(meta))
         self._manager.save(step, args=args, force=True)
         self._manager.wait_until_finished()
+        write_manifest(self._step_dir(step))
 
-    def restore(self, like: Any, step: int | None = None) -> tuple[Any, dict[str, Any]]:
-        """The state (shaped like `like`) and meta of `step` (default: the newest)."""
+    def _step_dir(self, step: int) -> Path:
+        return self.directory / str(step)
+
+    def _damaged(self, step: int, why: str) -> ConfigError:
+        older = [s for s in self.steps() if s < step]
+        fallback = (f"resume from the previous one with --from-step {older[-1]}" if older
+                    else "no earlier checkpoint is left: start a new run")
+        return ConfigError(f"checkpoint {step} in {self.directory} cannot be read ({why}); "
+                           f"{fallback}")
+
+    def verify(self, step: int) -> None:
+        """Check `step`'s files against its manifest (`ConfigError` naming the step if any
+        is missing, changed or extra, or the manifest is)."""
+        step_dir = self._step_dir(step)
+        if step not in self.steps() or not step_dir.is_dir():
+            saved = ", ".join(map(str, self.steps())) or "none"
+            raise ConfigError(f"no checkpoint {step} in {self.directory} (saved: {saved})")
+        manifest = step_dir / MANIFEST
+        if manifest.is_symlink() or not manifest.is_file():
+            if not any((self._step_dir(s) / MANIFEST).is_file() for s in self.steps()):
+                print(f"warning: checkpoint {step} in {self.directory} has no checksums "
+                      "(saved before they existed); it is read unverified", file=sys.stderr)
+                return
+            raise self._damaged(step, "its manifest is missing: the save did not finish")
+        try:
+            want = json.loads(manifest.read_text())["sha256"]
+            if not isinstance(want, dict):
+                raise TypeError
+        except (OSError, ValueError, KeyError, TypeError):
+            raise self._damaged(step, "its manifest is damaged") from None
+        have = file_sums(step_dir)
+        for rel in sorted(set(want) | set(have)):
+            if rel not in have:
+                raise self._damaged(step, f"{rel} is missing")
+            if rel not in want:
+                raise self._damaged(step, f"{rel} is not in its manifest")
+            if have[rel] != want[rel]:
+                raise self._damaged(step, f"{rel} does not match its checksum")
+
+    def restore(self, like: Any, step: int | None = None, verify: bool = True
+                ) -> tuple[Any, dict[str, Any]]:
+        """The state (shaped like `like`) and meta of `step` (default: the newest), its
+        files checked against their checksums first (unless `verify` is False: already)."""
         step = self.latest() if step is None else step
         if step is None:
             raise ConfigError(f"no checkpoint in {self.directory}; start a new run instead")
+        if verify:
+            self.verify(step)
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
         args = ocp.args.Composite(state=ocp.args.StandardRestore(abstract),
                                   meta=ocp.args.JsonRestore())
@@ -47,10 +136,9 @@ class Checkpoints:
             # what a damaged (JSON, tensorstore: ValueError; a missing file: OSError) or
             # foreign (structure mismatch: ValueError, KeyError, TypeError) checkpoint raises
             first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise ConfigError(
-                f"checkpoint {step} in {self.directory} cannot be read ({first[:200]}); "
-                "delete that step's folder to fall back to an older one, or start a new run"
-            ) from None
+            raise self._damaged(step, first[:200]) from None
+        if not isinstance(restored["meta"], dict):
+            raise self._damaged(step, "its meta is not a JSON object")
         return restored["state"], restored["meta"]
 
     def restore_part(self, part: dict[str, Any], step: int | None = None
@@ -61,6 +149,7 @@ class Checkpoints:
         step = self.latest() if step is None else step
         if step is None:
             raise ConfigError(f"no checkpoint in {self.directory}; train the run first")
+        self.verify(step)
         device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
         item = jax.tree.map(ocp.utils.to_shape_dtype_struct, part)
         restore_args = jax.tree.map(
@@ -76,6 +165,10 @@ class Checkpoints:
             raise ConfigError(f"checkpoint {step} in {self.directory} has no readable "
                               f"{'/'.join(_keys(part))} ({first[:200]})") from None
         return restored["state"], restored["meta"]
+
+    def delete(self, step: int) -> None:
+        """Remove one saved step."""
+        self._manager.delete(step)
 
     def close(self) -> None:
         self._manager.close()

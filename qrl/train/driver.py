@@ -22,6 +22,7 @@ from qrl.train.checkpoint import Checkpoints
 from qrl.train.config import RunConfig
 from qrl.train.control import Diverged, Interrupted, stop_on_signals
 from qrl.train.divergence import KeepGood, health, params_of
+from qrl.train.safe_files import check_tree
 
 
 @dataclass(frozen=True)
@@ -124,13 +125,27 @@ def once_per_step(episodes: list[Episode]) -> list[dict[str, float | None]]:
 
 
 def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
-          stop_after_steps: int | None = None) -> dict[str, Any]:
-    """Run (or resume) `stepper` into `out` per `config`; returns results.json's content."""
+          stop_after_steps: int | None = None, from_step: int | None = None
+          ) -> dict[str, Any]:
+    """Run (or resume) `stepper` into `out` per `config`; returns results.json's content.
+    A resume continues from checkpoint `from_step` if given (else the newest); without a
+    checkpoint it starts again and its records with it."""
     fps, total = frames_per_step(config), total_steps(config)
     meta: dict[str, Any] = {}
+    if from_step is not None and not resume:
+        raise ConfigError("--from-step goes with --resume")
     if resume:
+        check_tree(out, "checkpoints")
         ckpt = Checkpoints(Path(out) / "checkpoints")
-        if ckpt.latest() is not None:
+        step = ckpt.latest() if from_step is None else from_step
+        if from_step is not None and from_step not in ckpt.steps():
+            ckpt.close()
+            saved = ", ".join(map(str, ckpt.steps())) or "none"
+            raise ConfigError(f"--from-step {from_step}: no such checkpoint in {out} "
+                              f"(saved: {saved})")
+        if step is not None:
+            ckpt.verify(step)
+            newer = [s for s in ckpt.steps() if s > step]
             # restore into shapes only, and let the fresh state go first: a resumed Atari
             # run held three copies of its buffer (13.3 GB peak for a 5.3 GB one, OOM)
             stepper.state = jax.tree.map(
@@ -138,14 +153,16 @@ def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
                                                sharding=getattr(x, "sharding", None)),
                 stepper.state)
             try:
-                state, meta = ckpt.restore(stepper.state)
+                state, meta = ckpt.restore(stepper.state, step, verify=False)
             except ConfigError:
                 if not hasattr(stepper, "legacy"):
                     raise
                 like, convert = stepper.legacy()  # a checkpoint of an earlier layout
-                state, meta = ckpt.restore(like)
+                state, meta = ckpt.restore(like, step, verify=False)
                 state = convert(state)
             stepper.restore(state, meta)
+            for s in newer:  # going back: the later steps are no longer this run's
+                ckpt.delete(s)
         ckpt.close()
     book = RunBook(config, out, meta or None)
     guard = KeepGood(meta)

@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import EngFormatter
 
 from qrl.train.runs import Run, load_run, series
+from qrl.train.safe_files import open_in
 
 SPREADS = ("std", "sem", "minmax")
 DEFAULT_SMOOTH = 100
@@ -125,9 +126,15 @@ def frames_label(game: str) -> str:
     return "frames" if game in ("pong", "breakout") else "environment steps"
 
 
+def plain(text: str) -> str:
+    """`text` drawn as written: a `$` (which would start matplotlib's math mode, and a
+    malformed formula abort the figure) escaped."""
+    return str(text).replace("$", r"\$")
+
+
 def draw_curve(ax: Axes, curve: Curve, label: str, color=None, **line) -> None:
     """The mean as a line and the spread as a shaded band of the same colour."""
-    (handle,) = ax.plot(curve.frames, curve.mean, label=label, color=color, **line)
+    (handle,) = ax.plot(curve.frames, curve.mean, label=plain(label), color=color, **line)
     ax.fill_between(curve.frames, curve.low, curve.high, color=handle.get_color(), alpha=0.2,
                     linewidth=0)
 
@@ -135,7 +142,7 @@ def draw_curve(ax: Axes, curve: Curve, label: str, color=None, **line) -> None:
 def draw_eval(ax: Axes, curve: Curve, label: str, color=None) -> None:
     """Evaluation means as markers with error bars."""
     ax.errorbar(curve.frames, curve.mean, yerr=[curve.mean - curve.low, curve.high - curve.mean],
-                fmt="o", markersize=4, capsize=2, label=label, color=color)
+                fmt="o", markersize=4, capsize=2, label=plain(label), color=color)
 
 
 def draw_runs(ax: Axes, runs: Sequence[Run], smooth: int = DEFAULT_SMOOTH, spread: str = "std",
@@ -183,7 +190,7 @@ def new_figure(width: float = 7.0, height: float = 4.5, ncols: int = 1) -> tuple
 
 def describe(run: Run) -> str:
     """A short title: variant on game, seeds, progress if unfinished."""
-    text = f"{run.variant} on {run.game} ({len(run.metrics)} seeds)"
+    text = plain(f"{run.variant} on {run.game} ({len(run.metrics)} seeds)")
     if run.status != "finished":
         text += f", {run.status} at {run.frames:,.0f} {frames_label(run.game)}"
     return text
@@ -209,7 +216,11 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None, smooth: int = D
     ax.set_title(describe(run))
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize="small")
-    out = Path(out) if out is not None else run.path / "returns.png"
+    if out is None:  # inside the run folder: no link followed
+        with open_in(run.path, "returns.png", "wb") as f:
+            fig.savefig(f, format="png", dpi=120)
+        return run.path / "returns.png"
+    out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
     return out

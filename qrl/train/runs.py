@@ -8,11 +8,16 @@ Everything here reads defensively: a broken line or a missing key is skipped, no
 from __future__ import annotations
 
 import json
+import math
 import re
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from qrl.errors import ConfigError
+from qrl.train.safe_files import read_text
 
 FINISHED, INTERRUPTED, MISSING = "finished", "interrupted", "missing"
 STATUSES = (FINISHED, INTERRUPTED, MISSING)
@@ -20,11 +25,40 @@ ATARI_GAMES = ("pong", "breakout")
 _SEED_FILE = re.compile(r"^seed(\d+)\.jsonl$")
 
 
+def number(value: Any) -> float | None:
+    """`value` as a finite float, or None (not a number, a bool, NaN/inf, or too large for a
+    float: a crafted `frames` of 10^400)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    try:
+        x = float(value)
+    except OverflowError:
+        return None
+    return x if math.isfinite(x) else None
+
+
+def _read(path: Path) -> str | None:
+    """The text of the regular file `path` (its folder's links not followed), or None if it
+    is missing or unreadable; a link or special file (a FIFO would hang) is skipped with a
+    warning line."""
+    path = Path(path)
+    try:
+        return read_text(path.parent, path.name)
+    except ConfigError as err:
+        print(f"warning: skipped {path}: {str(err).splitlines()[0]}", file=sys.stderr)
+    except OSError:
+        pass
+    return None
+
+
 def read_json(path: Path) -> dict[str, Any] | None:
     """A JSON object from `path`, or None if it is missing, unreadable or not an object."""
+    text = _read(path)
+    if text is None:
+        return None
     try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, ValueError):
+        data = json.loads(text)
+    except (ValueError, RecursionError):
         return None
     return data if isinstance(data, dict) else None
 
@@ -52,18 +86,17 @@ def run_status(run_dir: str | Path) -> str:
 
 def read_jsonl(path: Path) -> list[dict[str, Any]]:
     """The JSON objects of a .jsonl file, skipping blank or broken lines (a run may be cut)."""
-    records = []
-    try:
-        lines = Path(path).read_text().splitlines()
-    except OSError:
+    records: list[dict[str, Any]] = []
+    text = _read(path)
+    if text is None:
         return records
-    for line in lines:
+    for line in text.splitlines():
         line = line.strip()
         if not line:
             continue
         try:
             record = json.loads(line)
-        except ValueError:
+        except (ValueError, RecursionError):
             continue
         if isinstance(record, dict):
             records.append(record)
@@ -73,6 +106,9 @@ def read_jsonl(path: Path) -> list[dict[str, Any]]:
 def load_metrics(run_dir: str | Path) -> dict[int, list[dict[str, Any]]]:
     """{seed: [records in file order]} from `metrics/seed{k}.jsonl` (seeds in order)."""
     metrics_dir = Path(run_dir) / "metrics"
+    if metrics_dir.is_symlink():
+        print(f"warning: skipped {metrics_dir}: a link, not the run's folder", file=sys.stderr)
+        return {}
     if not metrics_dir.is_dir():
         return {}
     out = {}
@@ -90,9 +126,9 @@ def series(records: list[dict[str, Any]], kind: str = "train",
     for r in records:
         if r.get("kind", "train") != kind:
             continue
-        frames, value = r.get("frames"), r.get(key)
-        if isinstance(frames, int | float) and isinstance(value, int | float):
-            pairs.append((float(frames), float(value)))
+        frames, value = number(r.get("frames")), number(r.get(key))
+        if frames is not None and value is not None:
+            pairs.append((frames, value))
     pairs.sort(key=lambda p: p[0])
     return [p[0] for p in pairs], [p[1] for p in pairs]
 
@@ -157,17 +193,16 @@ class Run:
     @property
     def frames(self) -> float:
         """The furthest frame count any seed's records reached (0 if none)."""
-        last = [float(r["frames"]) for recs in self.metrics.values() for r in recs
-                if isinstance(r.get("frames"), int | float)]
-        return max(last, default=0.0)
+        last = [number(r.get("frames")) for recs in self.metrics.values() for r in recs]
+        return max((x for x in last if x is not None), default=0.0)
 
     @property
     def target_frames(self) -> float | None:
         """The configured budget (`total_frames`, or `frames`/`steps`/`total_steps`)."""
         for key in ("total_frames", "frames", "total_steps", "steps"):
-            value = self.config.get(key)
-            if isinstance(value, int | float):
-                return float(value)
+            value = number(self.config.get(key))
+            if value is not None:
+                return value
         return None
 
     @property
