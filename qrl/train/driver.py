@@ -139,8 +139,8 @@ def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
         ckpt = Checkpoints(Path(out) / "checkpoints")
         step = ckpt.latest() if from_step is None else from_step
         if from_step is not None and from_step not in ckpt.steps():
-            ckpt.close()
             saved = ", ".join(map(str, ckpt.steps())) or "none"
+            ckpt.close()
             raise ConfigError(f"--from-step {from_step}: no such checkpoint in {out} "
                               f"(saved: {saved})")
         if step is not None:
