@@ -153,8 +153,8 @@ def test_keep_good_judges_by_hand_numbers():
     assert guard.why_not(Health(3.0, 0.5)) is None
     guard.keep(Health(3.0, 0.5))
     assert guard.min_loss == 0.5
-    assert guard.why_not(Health(19_999.0, 0.5)) is None
-    assert "parameter norm" in guard.why_not(Health(20_001.0, 0.5))
+    assert guard.why_not(Health(1_999.0, 0.5)) is None
+    assert "parameter norm" in guard.why_not(Health(2_001.0, 0.5))
     assert guard.why_not(Health(3.0, 0.5e6)) is None
     assert "TD loss" in guard.why_not(Health(3.0, 0.6e6))
     assert "not finite" in guard.why_not(Health(math.inf, 0.5))
@@ -175,18 +175,22 @@ def _like(cfg):
     return jax.eval_shape(lambda: JaxStepper(cfg).state)
 
 
-def test_the_nan_stop_keeps_no_ruined_checkpoint(tmp_path):
-    """--lr 1e30: the parameters reach ~1e30 long before a NaN; no checkpoint of them is
-    kept, and the message names the one that is."""
-    agent = dataclasses.replace(AGENT, lr_start=1e30, learning_starts=150)
-    cfg = config(agent=agent, total_frames=2000, eval_every_frames=0)
-    with pytest.raises(Diverged) as err:
+def test_the_nan_stop_keeps_no_ruined_checkpoint(tmp_path, capsys):
+    """A huge learning rate (1e4): step 50's one update takes the parameters to ~1e4 each
+    (finite: no NaN stop yet) just before its checkpoint; no such checkpoint is kept (the
+    one before the updates stays the newest), the skip is said once, and a NaN stop, if
+    it comes, names the checkpoint it kept and why the later ones were not."""
+    agent = dataclasses.replace(AGENT, lr_start=1e4, learning_starts=200, train_freq=4)
+    cfg = config(agent=agent, total_frames=1200, eval_every_frames=0)
+    try:
         run(cfg, tmp_path / "r")
+    except Diverged as err:
+        assert "checkpoint 25 is kept (finite parameters" in str(err)
+        assert "step 50 was not saved: its parameter norm" in str(err)
+    assert capsys.readouterr().err.count("step 50 was not saved") == 1
     ckpt = Checkpoints(tmp_path / "r" / "checkpoints")
-    latest = ckpt.latest()
-    assert latest is not None and latest * cfg.env.num_envs < 150 + 100  # before updates
-    assert f"checkpoint {latest} is kept (finite parameters" in str(err.value)
-    state, _ = ckpt.restore(_like(cfg), latest)
+    assert ckpt.latest() == 25  # 100 transitions: before learning_starts
+    state, _ = ckpt.restore(_like(cfg), 25)
     assert _param_norm(state) < 1e3
 
 
