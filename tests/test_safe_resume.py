@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from qrl.errors import ConfigError
+from qrl.train.checkpoint import write_manifest
 
 
 class Boom:
@@ -80,6 +81,9 @@ def test_resuming_a_planted_run_folder_runs_no_code(tmp_path):
     for env in meta["env_state"]["envs"]:
         env["rng"] = payload(tmp_path / "pwned")
     meta_file.write_text(json.dumps(meta))
+    with pytest.raises(ConfigError, match="checkpoint 100 .*does not match its checksum"):
+        run(cfg, out, resume=True)
+    write_manifest(out / "checkpoints" / "100")  # checksums catch damage, not a forger
     results = run(cfg, out, resume=True)
     assert results["finished"] and not (tmp_path / "pwned").exists()
 
