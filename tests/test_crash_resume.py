@@ -5,12 +5,14 @@ Planted bugs each test caught (one at a time, then restored):
   test_restarts_without_a_checkpoint_start_the_records_afresh;
 - `once_per_step` passing every episode's `updates` through:
   test_updates_are_counted_once_and_fps_is_set_from_the_first_record;
-- `book.advance` after the episodes are logged (fps 0.0 in the first chunk): same test;
+- `book.advance` after the episodes are logged (fps 0.0 in the first chunk): same test
+  (asserted, not planted);
 - `Checkpoints.verify` returning at once: test_damaged_checkpoints_name_the_step_and_the_fallback;
-- `drive` ignoring `from_step`: same test (the resume fails on the damaged step);
+- `drive` ignoring `from_step`: same test (asserted, not planted);
 - `KeepGood.why_not` returning None: test_the_nan_stop_keeps_no_ruined_checkpoint;
 - `kept_message` always claiming a checkpoint: test_a_nan_stop_before_any_checkpoint_says_so;
-- the kill loop itself: the slow crash test fails if a resume repeats or loses a record.
+- the kill loop itself: the slow crash test fails if a resume repeats or loses a record
+  (passed once here; no bug planted into it).
 """
 
 import dataclasses
