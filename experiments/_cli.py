@@ -53,8 +53,7 @@ def guarded(main: Callable[[], int | None]) -> None:
               file=sys.stderr)
         raise SystemExit(130) from None
     except Diverged as err:
-        print(f"diverged: {err}; the last good checkpoint is kept (resume with --resume, "
-              "e.g. after lowering the learning rate in config.json)", file=sys.stderr)
+        print(f"diverged: {err}", file=sys.stderr)
         raise SystemExit(1) from None
     except Exception as err:
         found = disk_error(err)
@@ -71,7 +70,15 @@ def print_config(config) -> None:
     print("config: " + json.dumps(config.to_dict()), file=sys.stderr)
 
 
-def start_run(config, out, resume: bool, note: str = "") -> dict:
+def add_resume_flags(p: argparse.ArgumentParser) -> None:
+    """`--resume R` and `--from-step N` (resume from an earlier checkpoint of R)."""
+    p.add_argument("--resume", type=Path, help="continue the run in this folder")
+    p.add_argument("--from-step", type=nonnegative,
+                   help="with --resume: continue from this checkpoint step (a damaged newest "
+                        "checkpoint's error names the previous one); newer steps are deleted")
+
+
+def start_run(config, out, resume: bool, note: str = "", from_step: int | None = None) -> dict:
     """Check and build everything first (refusals are one line and nothing is written or
     printed before them), then print `note` and the config and run; results.json's content."""
     from qrl.train.preflight import preflight
@@ -82,9 +89,12 @@ def start_run(config, out, resume: bool, note: str = "") -> dict:
             print(note, file=sys.stderr)
         print_config(config)
 
+    if from_step is not None and not resume:
+        raise ConfigError("--from-step goes with --resume R (it picks R's checkpoint)")
     check_out(Path(out), resume)
     preflight(config)
-    return run(config, out, resume=resume, checked=True, announce=announce)
+    extra = {} if from_step is None else {"from_step": from_step}
+    return run(config, out, resume=resume, checked=True, announce=announce, **extra)
 
 
 def _number(text: str, kind: type, what: str, ok: Callable[[float], bool]):

@@ -20,6 +20,7 @@ from experiments._cli import (
     Parser,
     add_conv_flag,
     add_engine_flag,
+    add_resume_flags,
     add_shots_flag,
     description,
     guarded,
@@ -104,7 +105,7 @@ def parser() -> argparse.ArgumentParser:
                    help="also checkpoint after this many minutes of wall time (0: off)")
     p.add_argument("--out", type=Path,
                    help="run folder (left out: runs/<variant>-<game>)")
-    p.add_argument("--resume", type=Path, help="continue the run in this folder")
+    add_resume_flags(p)
     p.add_argument("--dry-run", action="store_true", help="build the model, print its sizes")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
     return p
@@ -185,14 +186,15 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(dry_run(args)))
         return 0
     if args.resume:
-        refuse_changes_on_resume(p, argv)
+        refuse_changes_on_resume(p, argv, allowed=("--resume", "--from-step"))
         out = args.resume
         config = RunConfig.load(out)
     else:
         config = config_from_args(args)
         out = args.out or Path("runs") / f"{args.variant.lower()}-{args.game}"
     note = "" if args.resume else config.buffer_note
-    results = start_run(config, out, resume=bool(args.resume), note=note)
+    results = start_run(config, out, resume=bool(args.resume), note=note,
+                        from_step=args.from_step)
     print(json.dumps(results))
     print(f"run folder: {out}  (plot: python -m experiments.plot {out})", file=sys.stderr)
     return 0

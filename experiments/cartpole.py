@@ -16,6 +16,7 @@ from experiments._cli import (
     Parser,
     add_agent_flags,
     add_engine_flag,
+    add_resume_flags,
     add_shots_flag,
     agent_from_args,
     description,
@@ -65,7 +66,7 @@ def parser() -> argparse.ArgumentParser:
                    help="env steps between evaluations (0: only at the end)")
     p.add_argument("--chunk", type=positive, default=1_000, help="steps per jitted chunk")
     p.add_argument("--out", type=Path, default=Path("runs/cartpole"), help="run folder")
-    p.add_argument("--resume", type=Path, help="continue the run in this folder")
+    add_resume_flags(p)
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
     return p
 
@@ -93,13 +94,14 @@ def main(argv: list[str] | None = None) -> int:
     p = parser()
     args = p.parse_args(argv)
     if args.resume:
-        refuse_changes_on_resume(p, argv)
+        refuse_changes_on_resume(p, argv, allowed=("--resume", "--from-step"))
         out = args.resume
         config = RunConfig.load(out)
     else:
         out = args.out
         config = config_from_args(args)
-    results = start_run(config, out, resume=bool(args.resume))
+    results = start_run(config, out, resume=bool(args.resume),
+                        from_step=args.from_step)
     print(json.dumps(results))
     return 0
 

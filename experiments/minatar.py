@@ -18,6 +18,7 @@ from experiments._cli import (
     add_agent_flags,
     add_conv_flag,
     add_engine_flag,
+    add_resume_flags,
     add_shots_flag,
     agent_from_args,
     description,
@@ -76,7 +77,7 @@ def parser() -> argparse.ArgumentParser:
                    help="env steps between evaluations (0: only at the end)")
     p.add_argument("--chunk", type=positive, default=1_000, help="steps per jitted chunk")
     p.add_argument("--out", type=Path, default=Path("runs/minatar"), help="run folder")
-    p.add_argument("--resume", type=Path, help="continue the run in this folder")
+    add_resume_flags(p)
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
     return p
 
@@ -110,13 +111,14 @@ def main(argv: list[str] | None = None) -> int:
     p = parser()
     args = p.parse_args(argv)
     if args.resume:
-        refuse_changes_on_resume(p, argv)
+        refuse_changes_on_resume(p, argv, allowed=("--resume", "--from-step"))
         config = RunConfig.load(args.resume)
         out = args.resume
     else:
         config = config_from_args(args)
         out = args.out
-    print(json.dumps(start_run(config, out, resume=bool(args.resume))))
+    print(json.dumps(start_run(config, out, resume=bool(args.resume),
+                        from_step=args.from_step)))
     return 0
 
 
