@@ -20,7 +20,7 @@ import numpy as np
 
 from benchmarks.simulator import compiled, machine, time_forward_and_grad
 from qrl.quantum import build_circuit
-from qrl.quantum.engines import DEFAULT_BLOCK_QUBITS
+from qrl.quantum.engines.readouts import DEFAULT_BLOCK_QUBITS
 
 ENGINES = ("pairs", "blocks", "default")  # "default": compile_circuit's own choice
 CIRQ_TOLERANCE = 1e-4
@@ -82,10 +82,8 @@ def runner(circuit, diff: str, engine: str) -> Callable:
 
 def default_engine(n_qubits: int) -> str:
     """The statevector engine compile_circuit's "auto" picks for the paper circuit."""
-    from qrl.quantum import engines
-    if hasattr(engines, "auto_method"):
-        return engines.auto_method(build_circuit("paper", n_qubits, 4, "Q"))
-    return "blocks" if n_qubits >= engines.BLOCKS_FROM_QUBITS else "pairs"
+    from qrl.quantum.engines.registry import choose
+    return choose(build_circuit("paper", n_qubits, 4, "Q"), jax.default_backend(), "adjoint")
 
 
 def matmul_error(precision) -> float:

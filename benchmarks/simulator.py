@@ -21,7 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from qrl.quantum import DIFF_METHODS, build_circuit, compile_circuit
-from qrl.quantum.engines import DEFAULT_BLOCK_QUBITS, METHODS, batched_readouts
+from qrl.quantum.engines.readouts import DEFAULT_BLOCK_QUBITS, batched_readouts
+from qrl.quantum.engines.registry import ENGINE_NAMES as METHODS
 
 
 def machine() -> str:

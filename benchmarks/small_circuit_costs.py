@@ -19,9 +19,9 @@ import jax.numpy as jnp
 
 from benchmarks.simulator import machine, median_time
 from qrl.quantum import build_circuit, compile_circuit
-from qrl.quantum.heisenberg import flat_layer, split_circuit, suffix_start
-from qrl.quantum.simulate import layer_angle, make_plan
-from qrl.quantum.unitary import make_moment_plan, moment_unitary
+from qrl.quantum.engines.heisenberg import flat_layer, split_circuit, suffix_start
+from qrl.quantum.engines.unitary import make_moment_plan, moment_unitary
+from qrl.quantum.plan import layer_angle, make_plan
 
 
 def unitary_costs(circuit, seeds: int, repeats: int) -> dict:

@@ -84,7 +84,7 @@ def add_shots_flag(p: argparse.ArgumentParser) -> None:
 
 def add_engine_flag(p: argparse.ArgumentParser) -> None:
     """`--engine`: the circuit simulator (qrl/quantum/engines.py); auto picks by size."""
-    from qrl.quantum.engines import METHODS
+    from qrl.quantum.engines.registry import ENGINE_NAMES as METHODS
 
     p.add_argument("--engine", default="auto", choices=METHODS,
                    help="circuit simulator: auto (default, by size and backend), heisenberg, "
@@ -95,10 +95,10 @@ def add_conv_flag(p: argparse.ArgumentParser) -> None:
     """`--conv`: how conv layers compute (qrl/models/patch_conv.py)."""
     from qrl.models.patch_conv import CONV_IMPLS
 
-    p.add_argument("--conv", default="xla", choices=CONV_IMPLS,
-                   help="conv layers: xla (default: XLA's convolution) or patches (the same "
-                        "layer as one matrix product over image patches; much faster on a CPU "
-                        "when seeds are vmapped, as in MinAtar runs)")
+    p.add_argument("--conv", default="auto", choices=CONV_IMPLS,
+                   help="conv layers: auto (default: patches on the CPU, xla elsewhere), xla "
+                        "(XLA's convolution) or patches (the same layer as one matrix product "
+                        "over image patches; much faster on a CPU when seeds are vmapped)")
 
 
 def agent_from_args(defaults, args: argparse.Namespace, total_frames: int):

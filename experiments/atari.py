@@ -29,7 +29,7 @@ from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig, make_q_network
 from qrl.models.variants import parse_variant
 from qrl.quantum import DIFF_METHODS
-from qrl.quantum.architectures import ARCHITECTURES, SYMBOL_ORDERS
+from qrl.quantum.circuit.architectures import ARCHITECTURES, SYMBOL_ORDERS
 from qrl.train.config import ATARI_ENVS, EnvConfig, RunConfig
 from qrl.train.seed_axis import SEED_AXES
 

@@ -26,7 +26,7 @@ from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig
 from qrl.models.variants import parse_variant
 from qrl.quantum import ARCHITECTURES, DIFF_METHODS
-from qrl.quantum.architectures import SYMBOL_ORDERS
+from qrl.quantum.circuit.architectures import SYMBOL_ORDERS
 from qrl.train.config import EnvConfig, RunConfig
 
 # Settings that learn CartPole within 100k steps (the paper gives none for CartPole): 4 envs

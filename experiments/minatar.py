@@ -29,7 +29,7 @@ from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig
 from qrl.models.variants import parse_variant
 from qrl.quantum import ARCHITECTURES
-from qrl.quantum.architectures import SYMBOL_ORDERS
+from qrl.quantum.circuit.architectures import SYMBOL_ORDERS
 from qrl.train.config import EnvConfig, RunConfig
 
 # MinAtar DQN settings (Young & Tian 2019), shortened for a CPU.

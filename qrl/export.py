@@ -15,8 +15,8 @@ import sys
 
 import numpy as np
 
-from qrl.quantum.architectures import ARCHITECTURES, build_circuit
-from qrl.quantum.export import to_qasm
+from qrl.quantum.circuit.architectures import ARCHITECTURES, build_circuit
+from qrl.quantum.circuit.export import to_qasm
 
 
 def _fail(message: str) -> None:

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from qrl.quantum import build_circuit
-from qrl.quantum.blocked import group_ops, make_block_plan
-from qrl.quantum.engines import batched_readouts
-from qrl.quantum.random_circuits import random_circuit
+from qrl.quantum.circuit.random_circuits import random_circuit
+from qrl.quantum.engines.blocks import group_ops, make_block_plan
+from qrl.quantum.engines.readouts import batched_readouts
 
 from conftest import cirq_reference
 

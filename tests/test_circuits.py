@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from qrl.quantum import build_circuit, compile_circuit
-from qrl.quantum.architectures import tfq_sorted_permutation
-from qrl.quantum.blocks import hea_layer, pool_layer, qcnn_layer, qcnn_pairs
+from qrl.quantum.circuit.ansatz import hea_layer, pool_layer, qcnn_layer, qcnn_pairs
+from qrl.quantum.circuit.architectures import tfq_sorted_permutation
 from qrl.quantum.compile import final_state
 
 from conftest import cirq_reference

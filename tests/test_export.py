@@ -12,8 +12,8 @@ from cirq.contrib.qasm_import import circuit_from_qasm
 from qrl.export import random_values
 from qrl.models.variants import parse_variant
 from qrl.quantum import build_circuit
+from qrl.quantum.circuit.export import to_cirq
 from qrl.quantum.compile import final_state
-from qrl.quantum.export import to_cirq
 
 
 def cli(*args):

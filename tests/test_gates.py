@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from qrl.quantum.gates import GATE_MATRICES, SHIFT_RULES, gate_matrix
+from qrl.quantum.circuit.gates import GATE_MATRICES, SHIFT_RULES, gate_matrix
 
 from conftest import cirq_gate
 

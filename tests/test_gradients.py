@@ -8,9 +8,9 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from qrl.quantum import build_circuit, compile_circuit
-from qrl.quantum.blocks import hea_layer
 from qrl.quantum.circuit import LayerStack
-from qrl.quantum.random_circuits import random_circuit
+from qrl.quantum.circuit.ansatz import hea_layer
+from qrl.quantum.circuit.random_circuits import random_circuit
 
 from conftest import cirq_reference
 
@@ -158,8 +158,8 @@ def test_mixed_constant_and_repeated_input_layers(method):
     """Layers reading inputs and weights together, constant-only layers, repeated input
     layers: the batched adjoint (shared weight layers) agrees with backprop."""
     from qrl.quantum.circuit import Block, Gate
-    from qrl.quantum.engines import batched_readouts
-    from qrl.quantum.random_circuits import random_block
+    from qrl.quantum.circuit.random_circuits import random_block
+    from qrl.quantum.engines.readouts import batched_readouts
 
     rng = np.random.default_rng(3)
     stack = LayerStack(5)

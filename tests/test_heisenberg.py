@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 
 from qrl.quantum import build_circuit, compile_circuit
-from qrl.quantum.blocks import hea_layer
 from qrl.quantum.circuit import LayerStack
-from qrl.quantum.engines import auto_method, batched_readouts
-from qrl.quantum.heisenberg import suffix_start
-from qrl.quantum.qubitwise import make_qubitwise_plan
-from qrl.quantum.unitary import schedule
+from qrl.quantum.circuit.ansatz import hea_layer
+from qrl.quantum.engines.heisenberg import suffix_start
+from qrl.quantum.engines.qubitwise import make_qubitwise_plan
+from qrl.quantum.engines.readouts import batched_readouts
+from qrl.quantum.engines.registry import choose
+from qrl.quantum.engines.unitary import schedule
 
 from conftest import cirq_reference
 
@@ -93,6 +94,11 @@ def test_complex128_against_cirq_and_finite_differences(arch, output):
                 got = grads(heisenberg(circuit, "adjoint", jnp.complex128), inputs[:1],
                             weights, jnp.asarray(c))[1][j]
             assert np.isclose(float(got), fd / (2 * eps), atol=1e-6), which
+
+
+def auto_method(circuit):
+    """The engine "auto" picks off the CPU (on the CPU, small circuits take "host")."""
+    return choose(circuit, "gpu", "adjoint")
 
 
 def test_auto_uses_it_where_a_suffix_folds():

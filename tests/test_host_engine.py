@@ -7,8 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from qrl.errors import ConfigError
 from qrl.quantum import build_circuit
-from qrl.quantum.engines import batched_readouts
+from qrl.quantum.engines.readouts import batched_readouts
 
 from conftest import cirq_reference
 
@@ -56,7 +57,7 @@ def test_gradients_match_backprop_under_vmap(arch, n, actions, output):
 
 def test_host_refuses_other_diffs():
     circuit = build_circuit("paper", 4, 4, "Q")
-    with pytest.raises(ValueError, match="adjoint gradient only"):
+    with pytest.raises(ConfigError, match="does not compute diff 'backprop'"):
         batched_readouts(circuit, "backprop", jnp.complex64, True, "host")
 
 
@@ -138,7 +139,7 @@ def test_power_gates_and_mixed_layers_match_backprop():
 def test_handler_cache_is_dropped_when_the_kernels_change(tmp_path):
     """Numba checks a cache against the function's own file only: host_ffi's cached
     handlers embed host_kernels' loops, so an edit of host_kernels.py must drop them."""
-    from qrl.quantum.host_ffi import drop_stale_cache, kernels_digest
+    from qrl.quantum.engines.host_ffi import drop_stale_cache, kernels_digest
 
     digest = kernels_digest()
     cached = [tmp_path / "host_ffi.backward_f32-300.py311.nbi",
@@ -163,7 +164,7 @@ def test_kernel_arithmetic_is_plain_ieee():
     for bit: no fused multiply-adds. (With FMA contraction on, numba's in-process compile
     and its cached code rounded differently, so a run's numbers depended on a warm cache;
     plain IEEE arithmetic leaves the compiler nothing to choose.)"""
-    from qrl.quantum import host_kernels as hk
+    from qrl.quantum.engines import host_kernels as hk
 
     rng = np.random.default_rng(3)
     n, n_s = 3, 16
@@ -232,8 +233,8 @@ def test_host_built_4x4_matrices_and_angle_gradients_match_dense_products(which)
     gradient against central differences of that product, in float64: the paper
     circuit's QCNN and pooling ops (rotations, Cirq power gates with their phase) and a
     per-sample fused layer with a CNOT (a constant member)."""
-    from qrl.quantum import host_kernels as hk
-    from qrl.quantum.host_engine import _row_multipliers, make_host_plan, monomial
+    from qrl.quantum.engines import host_kernels as hk
+    from qrl.quantum.engines.host import _row_multipliers, make_host_plan, monomial
 
     circuit = build_circuit("paper", 5, 3, "Q") if which == "paper" else _power_circuit()
     hp = make_host_plan(circuit)

@@ -21,9 +21,9 @@ from qrl.models.hybrid import HybridQNetwork
 from qrl.models.qnetwork import ModelConfig, QNetwork, make_q_network
 from qrl.models.variants import PAPER_VARIANTS, parse_variant
 from qrl.quantum import build_circuit, compile_circuit
-from qrl.quantum.architectures import tfq_sorted_permutation
-from qrl.quantum.blocks import hea_layer
 from qrl.quantum.circuit import LayerStack
+from qrl.quantum.circuit.ansatz import hea_layer
+from qrl.quantum.circuit.architectures import tfq_sorted_permutation
 
 from conftest import cirq_reference
 

@@ -7,7 +7,7 @@ import pytest
 from jax.extend import core as jcore
 
 from qrl.quantum import build_circuit, compile_circuit
-from qrl.quantum.engines import batched_readouts
+from qrl.quantum.engines.readouts import batched_readouts
 
 CONTRACTIONS = ("dot_general", "conv_general_dilated")
 HIGHEST = jax.lax.Precision.HIGHEST

@@ -103,7 +103,7 @@ def test_choices_are_written_once():
     from experiments.cartpole import parser as cartpole_parser
     from qrl.agents.config import CHOICES
     from qrl.quantum import DIFF_METHODS
-    from qrl.quantum.architectures import ARCHITECTURES, SYMBOL_ORDERS
+    from qrl.quantum.circuit.architectures import ARCHITECTURES, SYMBOL_ORDERS
 
     def choices(p, flag):
         return tuple(next(a for a in p._actions if flag in a.option_strings).choices)

@@ -28,7 +28,7 @@ from qrl.analysis.symbol_order import (
     welch_t,
 )
 from qrl.models.qnetwork import ModelConfig
-from qrl.quantum.architectures import build_circuit
+from qrl.quantum.circuit.architectures import build_circuit
 
 
 def train_records(frames, returns):

@@ -37,7 +37,7 @@ class HybridQNetwork(nn.Module):
     output: str = "Q"
     identity_init: bool = False
     output_scaling: bool = False
-    shots: bool = False  # circuit_fn takes a key (qrl.quantum.shots): the "shots" rng stream
+    shots: bool = False  # circuit_fn takes a key (quantum/gradients/shots.py): "shots" rng
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:

@@ -16,7 +16,17 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-CONV_IMPLS = ("xla", "patches")
+CONV_IMPLS = ("auto", "xla", "patches")
+
+
+def resolve_conv(conv: str, backend: str) -> str:
+    """The conv layers' implementation that runs: "auto" is "patches" on the CPU (MinAtar
+    C5Q, 2-core CPU: host engine + patches 99-140 s vs host + xla 333 s; C5Q step 8.9 ms,
+    classical 7.7 ms; whole runs 3.2x / 3.0x faster: README Performance) and "xla" elsewhere
+    (unmeasured there: XLA's own convolution kept)."""
+    if conv == "auto":
+        return "patches" if backend == "cpu" else "xla"
+    return conv
 
 
 class PatchConv(nn.Module):

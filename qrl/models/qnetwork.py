@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import flax.linen as nn
@@ -14,12 +14,12 @@ from qrl.errors import ConfigError
 from qrl.models.classical import make_classical, param_count
 from qrl.models.encoders import make_encoder
 from qrl.models.hybrid import HybridQNetwork
-from qrl.models.patch_conv import CONV_IMPLS
+from qrl.models.patch_conv import CONV_IMPLS, resolve_conv
 from qrl.models.variants import Variant, parse_variant
 from qrl.quantum import build_circuit, compile_circuit
 from qrl.quantum.circuit import Circuit
-from qrl.quantum.engines import METHODS
-from qrl.quantum.shots import check_shots, shot_readouts
+from qrl.quantum.engines import registry
+from qrl.quantum.gradients.shots import check_shots, shot_readouts
 
 
 @dataclass(frozen=True)
@@ -37,8 +37,8 @@ class ModelConfig:
     shared_qcnn: bool = True          # one set of 15 exponents per QCNN layer
     precision: str = "complex64"      # "complex64" | "complex128"
     shots: int | None = None          # N-shot readouts and shift-rule gradients (None: exact)
-    engine: str = "auto"              # circuit simulator (quantum/engines.py METHODS)
-    conv: str = "xla"                 # conv layers: xla (nn.Conv) | patches (patch_conv.py)
+    engine: str = "auto"              # circuit engine (quantum/engines/registry.py)
+    conv: str = "auto"                # conv layers: auto | xla (nn.Conv) | patches (patch_conv.py)
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,6 +80,34 @@ class QNetwork:
                 "head_params": head, "total_params": total}
 
 
+def _circuit(config: ModelConfig, variant: Variant, n_actions: int) -> Circuit:
+    """The variant's circuit for `n_actions` actions."""
+    return build_circuit(config.arch, config.qubits or variant.qubits, n_actions,
+                         "D" if variant.output == "D" else "Q",
+                         symbol_order=config.symbol_order, reupload=config.reupload,
+                         identity_blocks=config.identity_init, shared_qcnn=config.shared_qcnn)
+
+
+def resolve_model(model: ModelConfig, backend: str | None = None) -> ModelConfig:
+    """`model` with engine and conv replaced by what will run on `backend` (default: JAX's),
+    so that a run's config.json records them; a ConfigError for a combination no engine
+    supports. The engine choice does not depend on the action count (registry.choose reads
+    the qubits and whether weight-only layers follow the last input layer), so the circuit
+    is probed with 2 actions."""
+    backend = backend or jax.default_backend()
+    variant = parse_variant(model.variant)
+    conv = resolve_conv(model.conv, backend)
+    if not variant.hybrid:
+        return replace(model, conv=conv)
+    try:
+        probe = _circuit(model, variant, 2)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    engine = registry.check(model.engine, probe, backend, model.diff,
+                            check_shots(model.shots) is not None)
+    return replace(model, engine=engine, conv=conv)
+
+
 def make_q_network(config: ModelConfig, obs_shape: Sequence[int], n_actions: int) -> QNetwork:
     """Build the Q-network named by `config.variant` for an observation shape and action count."""
     variant = parse_variant(config.variant)
@@ -89,30 +117,23 @@ def make_q_network(config: ModelConfig, obs_shape: Sequence[int], n_actions: int
         raise ConfigError(f"--shots samples circuit readouts; {variant.name} has no circuit")
     if config.conv not in CONV_IMPLS:
         raise ConfigError(f"unknown conv {config.conv!r}; valid: {', '.join(CONV_IMPLS)}")
+    conv = resolve_conv(config.conv, jax.default_backend())
     if not variant.hybrid:
-        module = make_classical(variant.name, obs_shape, n_actions, config.conv)
+        module = make_classical(variant.name, obs_shape, n_actions, conv)
         return QNetwork(module, variant, n_actions, n_actions, None)
     if config.output_scaling and variant.output == "D":
         raise ConfigError(f"--output-scaling scales <Z> readouts of Q-output variants; "
                          f"{variant.name} has a Dense head already")
-    qubits = config.qubits or variant.qubits
-    circuit_output = "D" if variant.output == "D" else "Q"
-    circuit = build_circuit(config.arch, qubits, n_actions, circuit_output,
-                            symbol_order=config.symbol_order, reupload=config.reupload,
-                            identity_blocks=config.identity_init, shared_qcnn=config.shared_qcnn)
+    circuit = _circuit(config, variant, n_actions)
     dtype = {"complex64": jnp.complex64, "complex128": jnp.complex128}.get(config.precision)
     if dtype is None:
         raise ConfigError(f"unknown precision {config.precision!r}; valid: complex64, complex128")
-    if config.engine not in METHODS:
-        raise ConfigError(f"unknown engine {config.engine!r}; valid: {', '.join(METHODS)}")
-    if config.engine == "host" and (config.diff != "adjoint" or shots is not None):
-        raise ConfigError("--engine host computes exact adjoint gradients: use it with "
-                          "--diff adjoint and without --shots")
-    circuit_fn = (compile_circuit(circuit, config.diff, dtype, method=config.engine)
-                  if shots is None
-                  else shot_readouts(circuit, shots, dtype))
+    engine = registry.check(config.engine, circuit, jax.default_backend(), config.diff,
+                            shots is not None)
+    circuit_fn = (shot_readouts(circuit, shots, dtype) if engine == "shots"
+                  else compile_circuit(circuit, config.diff, dtype, engine=engine))
     kind = "vector" if len(obs_shape) == 1 else variant.encoder
-    encoder = make_encoder(kind, config.arch, obs_shape, circuit.n_inputs, config.conv)
+    encoder = make_encoder(kind, config.arch, obs_shape, circuit.n_inputs, conv)
     q_values = n_actions if variant.output == "D" else circuit.n_readouts
     module = HybridQNetwork(encoder, circuit, circuit_fn, q_values, len(obs_shape),
                             variant.output, config.identity_init, config.output_scaling,

@@ -9,10 +9,10 @@ import jax
 import jax.numpy as jnp
 
 from qrl.quantum.circuit import Circuit
-from qrl.quantum.engines import batched_readouts
-from qrl.quantum.simulate import layer_angles, make_plan, run_layers
-
-DIFF_METHODS = ("adjoint", "parameter_shift", "backprop")
+from qrl.quantum.engines.pairs import run_layers
+from qrl.quantum.engines.readouts import batched_readouts
+from qrl.quantum.engines.registry import DIFF_METHODS
+from qrl.quantum.plan import layer_angles, make_plan
 
 
 def check_dtype(dtype) -> jnp.dtype:
@@ -27,7 +27,7 @@ def check_dtype(dtype) -> jnp.dtype:
 
 
 def compile_circuit(circuit: Circuit, diff: str = "adjoint", dtype=jnp.complex64,
-                    fuse: bool = True, method: str = "auto",
+                    fuse: bool = True, engine: str = "auto",
                     ) -> Callable[[jnp.ndarray, jnp.ndarray], jnp.ndarray]:
     """A pure function of (inputs[B, n_inputs], weights[n_weights]) -> readouts[B, n_readouts].
 
@@ -35,13 +35,13 @@ def compile_circuit(circuit: Circuit, diff: str = "adjoint", dtype=jnp.complex64
     The function comes jitted: called eagerly (a notebook, a check against Cirq) it runs as
     one compiled program, not op by op (a 4-qubit paper circuit on the loaded 2-core CPU:
     63 s op by op, 8 s jitted, compile included); inside a jitted program it is inlined.
-    `method` picks the simulator (engines.batched_readouts; "auto" by size).
+    `engine` picks the simulator (engines/registry.py; "auto": registry.choose).
     """
     if diff not in DIFF_METHODS:
         raise ValueError(f"unknown diff {diff!r}; valid: {', '.join(DIFF_METHODS)}")
     dtype = check_dtype(dtype)
     real = jnp.zeros((), dtype).real.dtype
-    batched = batched_readouts(circuit, diff, dtype, fuse, method)
+    batched = batched_readouts(circuit, diff, dtype, fuse, engine)
 
     def run(inputs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:
         if inputs.ndim != 2 or inputs.shape[1] != circuit.n_inputs:

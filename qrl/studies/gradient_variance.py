@@ -20,8 +20,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from qrl.quantum import DIFF_METHODS, build_circuit, compile_circuit
-from qrl.quantum.architectures import QUBIT_RANGE
 from qrl.quantum.circuit import Circuit
+from qrl.quantum.circuit.architectures import QUBIT_RANGE
 from qrl.studies.mcclean import (
     check_mcclean,
     mcclean_circuit,

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
 from qrl.errors import ConfigError
+from qrl.models.qnetwork import resolve_model
 from qrl.train.config import RunConfig
 
 
@@ -25,6 +27,7 @@ def prepare_out(config: RunConfig, out: Path, resume: bool) -> None:
 def run(config: RunConfig, out: Path, resume: bool = False, **kwargs: Any) -> dict[str, Any]:
     """Train per `config` into `out` and return results.json's content."""
     config.check()
+    config = dataclasses.replace(config, model=resolve_model(config.model))
     out = Path(out)
     prepare_out(config, out, resume)
     if config.env.backend == "jax":

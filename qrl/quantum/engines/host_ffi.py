@@ -31,7 +31,7 @@ from numba import carray, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from qrl.quantum import host_kernels as hk
+from qrl.quantum.engines import host_kernels as hk
 
 _jit = nb.njit(cache=True, nogil=True)
 

@@ -20,10 +20,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from qrl.quantum.adjoint import SweepOps
 from qrl.quantum.circuit import Circuit
-from qrl.quantum.simulate import LayerPlan, make_plan
-from qrl.quantum.unitary import MomentPlan, make_moment_plan, moment_unitary
+from qrl.quantum.engines.unitary import MomentPlan, make_moment_plan, moment_unitary
+from qrl.quantum.gradients.adjoint import SweepOps
+from qrl.quantum.plan import LayerPlan, make_plan
 
 HIGHEST = jax.lax.Precision.HIGHEST
 

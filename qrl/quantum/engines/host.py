@@ -20,6 +20,9 @@ matrices, which are O(ops x batch) like the inputs). The handlers compile on fir
 
 from __future__ import annotations
 
+import sys
+import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -28,8 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from qrl.quantum.circuit import Circuit
-from qrl.quantum.qubitwise import _PAULI, compile_layer
-from qrl.quantum.simulate import layer_angle, make_plan, readout_signs
+from qrl.quantum.engines.qubitwise import _PAULI, compile_layer
+from qrl.quantum.plan import layer_angle, make_plan, readout_signs
 
 U2, U4, PERM = 0, 1, 2  # host_kernels' op kinds (not imported: that module loads numba)
 _PAULIS = np.stack([_PAULI[k] for k in "xyz"]).astype(complex)  # host_kernels' ids 0, 1, 2
@@ -215,10 +218,46 @@ def static_operands(hp: HostPlan, real) -> tuple[np.ndarray, np.ndarray]:
 _REGISTERED: set[str] = set()
 
 
+def _compiled(real) -> None:
+    """Compile (or load from numba's cache) both handlers of a dtype; a compile that takes
+    more than a few seconds says on stderr what it is doing and, when done, how long it took
+    (a cold compile is minutes on a small CPU; later processes load the cache in seconds)."""
+    from qrl.quantum.engines import host_ffi
+
+    key = np.dtype(real).name
+    if key in _WARMED:
+        return
+    where = getattr(host_ffi, "cache_folder", None)
+    place = f"cached in {where()}" if callable(where) else "cached by numba"
+    start = time.perf_counter()
+    said = threading.Event()
+
+    def say() -> None:
+        said.set()
+        print(f"compiling the host circuit engine ({key}; numba, once per machine; {place}) "
+              "...", file=sys.stderr, flush=True)
+
+    timer = threading.Timer(3.0, say)
+    timer.start()
+    try:
+        for kind in ("forward", "backward"):
+            host_ffi.handler(kind, real)
+    finally:
+        timer.cancel()
+    if said.is_set():
+        print(f"compiling the host circuit engine ... done in {time.perf_counter() - start:.0f} s",
+              file=sys.stderr, flush=True)
+    _WARMED.add(key)
+
+
+_WARMED: set[str] = set()
+
+
 def _target(kind: str, real) -> str:
     """The FFI target's name, registered with XLA on first use."""
-    from qrl.quantum.host_ffi import handler
+    from qrl.quantum.engines.host_ffi import handler
 
+    _compiled(real)
     name, address = handler(kind, real)
     if name not in _REGISTERED:
         jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(address), platform="cpu")

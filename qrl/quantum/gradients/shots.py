@@ -32,10 +32,10 @@ import numpy as np
 
 from qrl.errors import ConfigError
 from qrl.quantum.circuit import Circuit
+from qrl.quantum.circuit.gates import SHIFT_RULES, gate_matrix
 from qrl.quantum.compile import check_dtype
-from qrl.quantum.gates import SHIFT_RULES, gate_matrix
+from qrl.quantum.plan import readout_signs
 from qrl.quantum.precision import HIGHEST
-from qrl.quantum.simulate import readout_signs
 
 _X = np.array([[0, 1], [1, 0]])
 _Y = np.array([[0, -1j], [1j, 0]])

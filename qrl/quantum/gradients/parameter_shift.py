@@ -8,9 +8,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from qrl.quantum.gates import SHIFT_RULES
+from qrl.quantum.circuit.gates import SHIFT_RULES
+from qrl.quantum.engines.pairs import expectations, run_layers
+from qrl.quantum.plan import Plan
 from qrl.quantum.precision import HIGHEST
-from qrl.quantum.simulate import Plan, expectations, run_layers
 
 
 def shift_table(plan: Plan) -> tuple[np.ndarray, np.ndarray]:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from qrl.quantum.blocks import hea_layer, pool_layer, qcnn_layer
 from qrl.quantum.circuit import Block, Circuit, Gate, LayerStack
+from qrl.quantum.circuit.ansatz import hea_layer, pool_layer, qcnn_layer
 
 ARCHITECTURES = ("paper", "released")
 OUTPUTS = ("Q", "D")

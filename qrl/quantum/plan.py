@@ -1,4 +1,5 @@
-"""Plain statevector simulation of a Circuit, one sample at a time (vmap for batches)."""
+"""The plan every engine reads: each layer's fused ops, parameter slots and scales, the
+readouts' signs, and the angles of a layer from the inputs and weights."""
 
 from __future__ import annotations
 
@@ -9,8 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from qrl.quantum.circuit import Circuit
-from qrl.quantum.fusion import FusedLayer, fuse_layer
-from qrl.quantum.precision import HIGHEST
+from qrl.quantum.circuit.fusion import FusedLayer, fuse_layer
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,76 +86,9 @@ def split_layer_angles(layers: tuple[LayerPlan, ...], n_inputs: int, inputs: jnp
     return tuple(layer_angle(lp, n_inputs, inputs, weights) for lp in layers)
 
 
-def apply_matrix(psi: jnp.ndarray, u: jnp.ndarray, qubits: tuple[int, ...]) -> jnp.ndarray:
-    """Apply a 2^k x 2^k matrix to `qubits` of a state shaped (2,)*n."""
-    k = len(qubits)
-    out = jnp.tensordot(u.reshape((2,) * (2 * k)), psi,
-                        axes=(tuple(range(k, 2 * k)), qubits), precision=HIGHEST)
-    return jnp.moveaxis(out, tuple(range(k)), qubits)
-
-
-def zero_state(n_qubits: int, dtype) -> jnp.ndarray:
-    """|0...0> shaped (2,)*n."""
-    return jnp.zeros((2,) * n_qubits, dtype).at[(0,) * n_qubits].set(1)
-
-
-def apply_layer_once(psi: jnp.ndarray, lp: LayerPlan, angles: jnp.ndarray, dtype) -> jnp.ndarray:
-    """One repeat of a layer."""
-    mats = lp.fused.op_matrices(angles, dtype)
-    for o, qubits in enumerate(lp.fused.qubits):
-        psi = apply_matrix(psi, mats[o], qubits)
-    return psi
-
-
 def scan_repeats(step, carry, xs: jnp.ndarray, reverse: bool = False):
     """`lax.scan` over a layer's repeats, or a plain call when there is one."""
     if xs.shape[0] == 1:
         carry, y = step(carry, xs[0])
         return carry, jax.tree.map(lambda v: v[None], y)
     return jax.lax.scan(step, carry, xs, reverse=reverse)
-
-
-def run_layers(plan: Plan, angles: tuple[jnp.ndarray, ...], dtype) -> jnp.ndarray:
-    """The final state from |0...0>, scanning over each layer's repeats."""
-    psi = zero_state(plan.n_qubits, dtype)
-    for lp, a in zip(plan.layers, angles, strict=True):
-        def step(state, ang, lp=lp):
-            return apply_layer_once(state, lp, ang, dtype), None
-        psi, _ = scan_repeats(step, psi, a)
-    return psi
-
-
-def expectations(plan: Plan, psi: jnp.ndarray) -> jnp.ndarray:
-    """<Z-string> of each readout."""
-    probs = jnp.real(psi * jnp.conj(psi)).reshape(-1)
-    return jnp.matmul(probs, jnp.asarray(plan.signs, probs.dtype), precision=HIGHEST)
-
-
-def op_cotangent(lam: jnp.ndarray, psi: jnp.ndarray, qubits: tuple[int, ...]) -> jnp.ndarray:
-    """G[a, b] = sum over the other qubits of conj(lam)[a, ...] psi[b, ...]."""
-    k = len(qubits)
-    front = tuple(range(k))
-    lam_m = jnp.moveaxis(lam, qubits, front).reshape(2**k, -1)
-    psi_m = jnp.moveaxis(psi, qubits, front).reshape(2**k, -1)
-    return jnp.matmul(jnp.conj(lam_m), psi_m.T, precision=HIGHEST)
-
-
-@dataclass(frozen=True, eq=False)
-class PairLayerOps:
-    """A layer's fused 4x4 ops for the adjoint sweep (adjoint.LayerOps)."""
-
-    lp: LayerPlan
-    dtype: object
-
-    @property
-    def n_ops(self) -> int:
-        return self.lp.fused.n_ops
-
-    def matrices(self, angles: jnp.ndarray) -> jnp.ndarray:
-        return self.lp.fused.op_matrices(angles, self.dtype)
-
-    def undo(self, state: jnp.ndarray, matrix: jnp.ndarray, op: int) -> jnp.ndarray:
-        return apply_matrix(state, jnp.conj(matrix).T, self.lp.fused.qubits[op])
-
-    def cotangent(self, lam: jnp.ndarray, psi: jnp.ndarray, op: int) -> jnp.ndarray:
-        return op_cotangent(lam, psi, self.lp.fused.qubits[op])

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
-from qrl.quantum.fusion import FusedLayer
-from qrl.quantum.qubitwise import mul2
-from qrl.quantum.simulate import LayerPlan
+from qrl.quantum.circuit.fusion import FusedLayer
+from qrl.quantum.engines.qubitwise import mul2
+from qrl.quantum.plan import LayerPlan
 
 HIGHEST = jax.lax.Precision.HIGHEST
 

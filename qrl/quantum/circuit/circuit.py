@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qrl.quantum.gates import GATE_ARITY, PARAMETRIC
+from qrl.quantum.circuit.gates import GATE_ARITY, PARAMETRIC
 
 
 @dataclass(frozen=True)

@@ -15,8 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from qrl.quantum.plan import scan_repeats
 from qrl.quantum.precision import HIGHEST
-from qrl.quantum.simulate import scan_repeats
 
 
 class LayerOps(Protocol):

@@ -16,10 +16,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from qrl.quantum.adjoint import SweepOps
 from qrl.quantum.circuit import Circuit, Layer
-from qrl.quantum.fusion import POWER_GATES
-from qrl.quantum.simulate import LayerPlan, make_plan, readout_signs, scan_repeats
+from qrl.quantum.circuit.fusion import POWER_GATES
+from qrl.quantum.gradients.adjoint import SweepOps
+from qrl.quantum.plan import LayerPlan, make_plan, readout_signs, scan_repeats
 
 HIGHEST = jax.lax.Precision.HIGHEST
 SINGLE = frozenset({"rx", "ry", "rz", "x", "y", "z"})

@@ -1,4 +1,4 @@
-"""Blocked simulation: fused 4x4 ops merged into one matrix per window of adjacent qubits.
+"""The "blocks" engine: fused 4x4 ops merged into one matrix per window of adjacent qubits.
 
 Each layer's fused pair ops (fusion.py) are grouped greedily, respecting only real
 dependencies (ops on disjoint qubits commute), into blocks whose qubits fit in a window
@@ -20,13 +20,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from qrl.quantum.circuit import Circuit
+from qrl.quantum.engines.pairs import apply_matrix
+from qrl.quantum.plan import LayerPlan, make_plan, readout_signs, scan_repeats
 from qrl.quantum.precision import HIGHEST
-from qrl.quantum.simulate import LayerPlan, apply_matrix, make_plan, readout_signs, scan_repeats
 
 
 @dataclass(frozen=True, eq=False)
-class Block:
-    """Fused ops applied as one matrix on `qubits`: a window lo..lo+w-1, or a distant pair."""
+class Window:
+    """Fused ops applied as one matrix on `qubits`: a window lo..lo+w-1, or a distant pair
+    (a blocks-engine window; the ansatz's gate groups are circuit.Block)."""
 
     qubits: tuple[int, ...]  # the window's qubits in order, or the pair (low, high)
     ops: tuple[int, ...]     # fused op indices, in application order
@@ -41,7 +43,7 @@ class BlockLayer:
     """One layer's blocks."""
 
     layer: LayerPlan
-    blocks: tuple[Block, ...]
+    blocks: tuple[Window, ...]
 
     def block_matrices(self, angles: jnp.ndarray, dtype) -> list[jnp.ndarray]:
         """Every block's complex 2^w x 2^w matrix from the layer's parametric angles."""
@@ -66,7 +68,7 @@ class BlockPlan:
     signs: np.ndarray  # [2**n, n_readouts]
 
 
-def group_ops(pairs: tuple[tuple[int, int], ...], block_qubits: int) -> tuple[Block, ...]:
+def group_ops(pairs: tuple[tuple[int, int], ...], block_qubits: int) -> tuple[Window, ...]:
     """Each op joins the first block, at or after the last one touching its qubits, whose
     window stays within `block_qubits` qubits; otherwise it opens a new block."""
     groups: list[tuple[set[int], list[int]]] = []
@@ -90,7 +92,7 @@ def group_ops(pairs: tuple[tuple[int, int], ...], block_qubits: int) -> tuple[Bl
     for qubits, ops in groups:
         lo, hi = min(qubits), max(qubits)
         span = tuple(range(lo, hi + 1)) if hi - lo < block_qubits else (lo, hi)
-        blocks.append(Block(span, tuple(ops)))
+        blocks.append(Window(span, tuple(ops)))
     return tuple(blocks)
 
 

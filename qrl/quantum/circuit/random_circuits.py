@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from qrl.quantum.circuit import Block, Circuit, Gate, LayerStack
-from qrl.quantum.gates import GATE_ARITY, PARAMETRIC
+from qrl.quantum.circuit.gates import GATE_ARITY, PARAMETRIC
 
 
 def random_block(n_qubits: int, n_gates: int, rng: np.random.Generator) -> Block:
