@@ -14,14 +14,12 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
-from qrl.quantum.circuit import Gate
+from qrl.quantum.circuit.circuit import Gate
+from qrl.quantum.circuit.gates import PAULI, multipliers, pauli_gates
 from qrl.quantum.precision import HIGHEST
 
 _I = np.eye(2)
-_PAULI = {"x": np.array([[0, 1], [1, 0]]), "y": np.array([[0, -1j], [1j, 0]]),
-          "z": np.diag([1, -1])}
 _CNOT = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 1], [0, 0, 1, 0]])
-POWER_GATES = frozenset({"x", "y", "z", "xx", "yy", "zz"})
 _SWAP = np.array([[1, 0, 0, 0], [0, 0, 1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
 
 
@@ -67,9 +65,9 @@ def _frame_matrix(gate: Gate, qubits: tuple[int, int]) -> tuple[np.ndarray, bool
         mat = _CNOT if gate.qubits == qubits else _SWAP @ _CNOT @ _SWAP
         return mat.astype(complex), True
     if len(gate.qubits) == 2:
-        p = _PAULI[gate.name[0]]
+        p = PAULI[gate.name[0]]
         return np.kron(p, p).astype(complex), False
-    p = _PAULI[gate.name[-1]]
+    p = PAULI[gate.name[-1]]
     mat = np.kron(p, _I) if gate.qubits[0] == qubits[0] else np.kron(_I, p)
     return mat.astype(complex), False
 
@@ -94,14 +92,10 @@ class FusedLayer:
         """All ops' matrices [O, 4, 4] from the layer's parametric angles."""
         theta = angles[self.angle_index] if angles.shape[0] else jnp.zeros(
             self.a.shape, angles.dtype)
-        real = theta.dtype
-        half = theta * jnp.asarray(self.a / 2, real)
-        phase = jnp.exp(1j * (theta * jnp.asarray(self.b, real))).astype(dtype)
         gen = jnp.asarray(self.generator, dtype)
         eye = jnp.eye(4, dtype=dtype)
-        rot = (jnp.cos(half).astype(dtype)[:, None, None] * eye
-               - 1j * jnp.sin(half).astype(dtype)[:, None, None] * gen)
-        mats = jnp.where(self.constant[:, None, None], gen, phase[:, None, None] * rot)
+        mats = jnp.where(self.constant[:, None, None], gen,
+                         pauli_gates(theta, self.a, self.b, self.generator, dtype))
         mats = jnp.concatenate([mats, eye[None]], axis=0)
         sel = mats[self.members]  # [O, K, 4, 4], member 0 applied first
         while sel.shape[1] > 1:
@@ -132,8 +126,7 @@ def fuse_layer(gates: tuple[Gate, ...], n_qubits: int, enabled: bool = True) -> 
     members_arr = np.full((len(ops), width), n, dtype=np.int32)
     for o, members in enumerate(member_lists):
         members_arr[o, :len(members)] = members
-    a = np.array([np.pi if g.name in POWER_GATES else 1.0 for g in gates])
-    b = np.array([np.pi / 2 if g.name in POWER_GATES else 0.0 for g in gates])
+    a, b = multipliers([g.name for g in gates])
     gen = np.stack([frames[i][0] for i in range(n)]) if n else np.zeros((0, 4, 4), complex)
     const = np.array([frames[i][1] for i in range(n)], dtype=bool)
     return FusedLayer(tuple(pairs), np.asarray(angle_index, np.int32), a, b, gen, const,

@@ -9,31 +9,47 @@ import numpy as np
 
 Array = jnp.ndarray
 
-_I2 = np.eye(2)
-_X = np.array([[0, 1], [1, 0]])
-_Y = np.array([[0, -1j], [1j, 0]])
-_Z = np.diag([1, -1])
+PAULI = {"x": np.array([[0, 1], [1, 0]]), "y": np.array([[0, -1j], [1j, 0]]),
+         "z": np.diag([1, -1])}
+"""The one Pauli table."""
+_X, _Y, _Z = PAULI["x"], PAULI["y"], PAULI["z"]
+
+GENERATORS = {"rx": _X, "x": _X, "ry": _Y, "y": _Y, "rz": _Z, "z": _Z,
+              "xx": np.kron(_X, _X), "yy": np.kron(_Y, _Y), "zz": np.kron(_Z, _Z)}
+"""The Pauli string P of each parametric gate (the one table of generators)."""
+
+POWER_GATES = frozenset({"x", "y", "z", "xx", "yy", "zz"})
+"""Cirq power gates P**t = e^{i pi t/2} e^{-i pi t P/2}: a = pi, b = pi/2 below."""
 
 
-def _rotation(pauli: np.ndarray) -> Callable[[Array, jnp.dtype], Array]:
-    """exp(-i theta P / 2) for a Pauli (or Pauli product) P."""
-
-    def matrix(theta: Array, dtype: jnp.dtype) -> Array:
-        eye = jnp.eye(pauli.shape[0], dtype=dtype)
-        p = jnp.asarray(pauli, dtype=dtype)
-        half = theta.astype(jnp.zeros((), dtype).real.dtype) / 2
-        return jnp.cos(half).astype(dtype) * eye - 1j * jnp.sin(half).astype(dtype) * p
-
-    return matrix
+def multipliers(names) -> tuple[np.ndarray, np.ndarray]:
+    """Each gate's (a, b) in e^{i b t}(cos(a t/2) I - i sin(a t/2) P): rotations (1, 0),
+    power gates (pi, pi/2)."""
+    a = np.array([np.pi if n in POWER_GATES else 1.0 for n in names])
+    b = np.array([np.pi / 2 if n in POWER_GATES else 0.0 for n in names])
+    return a, b
 
 
-def _power(pauli: np.ndarray) -> Callable[[Array, jnp.dtype], Array]:
-    """Cirq's P**t = exp(i pi t / 2) * exp(-i pi t P / 2)."""
-    rot = _rotation(pauli)
+def pauli_gates(theta: Array, a: np.ndarray, b: np.ndarray, generators, dtype) -> Array:
+    """THE gate formula e^{i b t}(cos(a t/2) I - i sin(a t/2) P), one matrix per gate:
+    theta, a, b [G], generators [G, d, d] -> [G, d, d]."""
+    half = theta * jnp.asarray(a / 2, theta.dtype)
+    phase = jnp.exp(1j * (theta * jnp.asarray(b, theta.dtype))).astype(dtype)
+    gen = jnp.asarray(generators, dtype)
+    eye = jnp.eye(gen.shape[-1], dtype=dtype)
+    rot = (jnp.cos(half).astype(dtype)[:, None, None] * eye
+           - 1j * jnp.sin(half).astype(dtype)[:, None, None] * gen)
+    return phase[:, None, None] * rot
+
+
+def _parametric(name: str) -> Callable[[Array, jnp.dtype], Array]:
+    """matrix(t, dtype) of one parametric gate, by the gate formula."""
+    a, b = multipliers([name])
+    gen = GENERATORS[name][None]
 
     def matrix(t: Array, dtype: jnp.dtype) -> Array:
-        phase = jnp.exp(1j * jnp.pi * t / 2).astype(dtype)
-        return phase * rot(jnp.pi * t, dtype)
+        theta = jnp.reshape(t, (1,)).astype(jnp.zeros((), dtype).real.dtype)
+        return pauli_gates(theta, a, b, gen, dtype)[0]
 
     return matrix
 
@@ -49,15 +65,7 @@ def _cz(_: Array, dtype: jnp.dtype) -> Array:
 
 
 GATE_MATRICES: dict[str, Callable[[Array, jnp.dtype], Array]] = {
-    "rx": _rotation(_X),
-    "ry": _rotation(_Y),
-    "rz": _rotation(_Z),
-    "x": _power(_X),
-    "y": _power(_Y),
-    "z": _power(_Z),
-    "xx": _power(np.kron(_X, _X)),
-    "yy": _power(np.kron(_Y, _Y)),
-    "zz": _power(np.kron(_Z, _Z)),
+    **{name: _parametric(name) for name in GENERATORS},
     "cnot": _cnot,
     "cz": _cz,
 }

@@ -24,8 +24,7 @@ from qrl.quantum.circuit import Circuit
 from qrl.quantum.engines.unitary import MomentPlan, make_moment_plan, moment_unitary
 from qrl.quantum.gradients.adjoint import SweepOps
 from qrl.quantum.plan import LayerPlan, make_plan
-
-HIGHEST = jax.lax.Precision.HIGHEST
+from qrl.quantum.precision import HIGHEST
 
 
 def suffix_start(circuit: Circuit) -> int | None:

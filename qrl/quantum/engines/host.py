@@ -31,11 +31,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from qrl.quantum.circuit import Circuit
-from qrl.quantum.engines.qubitwise import _PAULI, compile_layer
+from qrl.quantum.circuit.gates import PAULI
+from qrl.quantum.engines.qubitwise import compile_layer
 from qrl.quantum.plan import layer_angle, make_plan, readout_signs
 
 U2, U4, PERM = 0, 1, 2  # host_kernels' op kinds (not imported: that module loads numba)
-_PAULIS = np.stack([_PAULI[k] for k in "xyz"]).astype(complex)  # host_kernels' ids 0, 1, 2
+_PAULIS = np.stack([PAULI[k] for k in "xyz"]).astype(complex)  # host_kernels' ids 0, 1, 2
 
 
 @dataclass(frozen=True, eq=False)

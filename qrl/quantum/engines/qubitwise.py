@@ -12,19 +12,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from qrl.quantum.circuit import Circuit, Layer
-from qrl.quantum.circuit.fusion import POWER_GATES
+from qrl.quantum.circuit.gates import PAULI, multipliers, pauli_gates
 from qrl.quantum.gradients.adjoint import SweepOps
 from qrl.quantum.plan import LayerPlan, make_plan, readout_signs, scan_repeats
+from qrl.quantum.precision import HIGHEST
 
-HIGHEST = jax.lax.Precision.HIGHEST
 SINGLE = frozenset({"rx", "ry", "rz", "x", "y", "z"})
-_PAULI = {"x": np.array([[0, 1], [1, 0]]), "y": np.array([[0, -1j], [1j, 0]]),
-          "z": np.diag([1, -1])}
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,9 +91,8 @@ def compile_layer(layer: Layer, n: int) -> QubitwiseLayer | None:
         tuple(m[0] if kind == "u" else -1 for kind, m in ops),
         tuple(None if kind == "u" else m for kind, m in ops),
         members,
-        np.array([np.pi if g.name in POWER_GATES else 1.0 for g in singles]),
-        np.array([np.pi / 2 if g.name in POWER_GATES else 0.0 for g in singles]),
-        np.stack([_PAULI[g.name[-1]] for g in singles]).astype(complex)
+        *multipliers([g.name for g in singles]),
+        np.stack([PAULI[g.name[-1]] for g in singles]).astype(complex)
         if singles else np.zeros((0, 2, 2), complex))
 
 
@@ -109,11 +105,7 @@ def u_matrices(ql: QubitwiseLayer, angles: jnp.ndarray, dtype) -> jnp.ndarray:
     """Every op's 2x2 matrix [n_ops, 2, 2] (zeros for perms) from the layer's angles."""
     eye = jnp.eye(2, dtype=dtype)
     if len(ql.a):
-        half = angles * jnp.asarray(ql.a / 2, angles.dtype)
-        phase = jnp.exp(1j * (angles * jnp.asarray(ql.b, angles.dtype))).astype(dtype)
-        gates = phase[:, None, None] * (
-            jnp.cos(half).astype(dtype)[:, None, None] * eye
-            - 1j * jnp.sin(half).astype(dtype)[:, None, None] * jnp.asarray(ql.pauli, dtype))
+        gates = pauli_gates(angles, ql.a, ql.b, ql.pauli, dtype)
         gates = jnp.concatenate([gates, eye[None]])
     else:
         gates = eye[None]

@@ -16,10 +16,10 @@ import jax
 import jax.numpy as jnp
 
 from qrl.quantum.circuit.fusion import FusedLayer
+from qrl.quantum.circuit.gates import pauli_gates
 from qrl.quantum.engines.qubitwise import mul2
 from qrl.quantum.plan import LayerPlan
-
-HIGHEST = jax.lax.Precision.HIGHEST
+from qrl.quantum.precision import HIGHEST
 
 
 def schedule(pairs: list[tuple[int, int]]) -> list[list[int]]:
@@ -65,13 +65,10 @@ def op_matrices(fused: FusedLayer, angles: jnp.ndarray, dtype) -> jnp.ndarray:
     """fusion.FusedLayer.op_matrices with elementwise 4x4 products (no tiny dots)."""
     theta = angles[fused.angle_index] if angles.shape[0] else jnp.zeros(
         fused.a.shape, angles.dtype)
-    half = theta * jnp.asarray(fused.a / 2, theta.dtype)
-    phase = jnp.exp(1j * (theta * jnp.asarray(fused.b, theta.dtype))).astype(dtype)
     gen = jnp.asarray(fused.generator, dtype)
     eye = jnp.eye(4, dtype=dtype)
-    rot = (jnp.cos(half).astype(dtype)[:, None, None] * eye
-           - 1j * jnp.sin(half).astype(dtype)[:, None, None] * gen)
-    mats = jnp.where(fused.constant[:, None, None], gen, phase[:, None, None] * rot)
+    mats = jnp.where(fused.constant[:, None, None], gen,
+                     pauli_gates(theta, fused.a, fused.b, fused.generator, dtype))
     sel = jnp.concatenate([mats, eye[None]], axis=0)[fused.members]  # member 0 first
     while sel.shape[1] > 1:
         sel = mul2(sel[:, 1::2], sel[:, 0::2])

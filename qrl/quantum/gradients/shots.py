@@ -32,17 +32,16 @@ import numpy as np
 
 from qrl.errors import ConfigError
 from qrl.quantum.circuit import Circuit
-from qrl.quantum.circuit.gates import SHIFT_RULES, gate_matrix
+from qrl.quantum.circuit.gates import (
+    GENERATORS,
+    SHIFT_RULES,
+    gate_matrix,
+    multipliers,
+    pauli_gates,
+)
 from qrl.quantum.compile import check_dtype
 from qrl.quantum.plan import readout_signs
 from qrl.quantum.precision import HIGHEST
-
-_X = np.array([[0, 1], [1, 0]])
-_Y = np.array([[0, -1j], [1j, 0]])
-_Z = np.diag([1, -1])
-GENERATORS = {"rx": _X, "x": _X, "ry": _Y, "y": _Y, "rz": _Z, "z": _Z,
-              "xx": np.kron(_X, _X), "yy": np.kron(_Y, _Y), "zz": np.kron(_Z, _Z)}
-"""The Pauli string P of each parametric gate (G(t) = phase * exp(-i a t P / 2))."""
 
 
 def check_shots(shots: int | None) -> int | None:
@@ -166,7 +165,7 @@ def shot_readouts(circuit: Circuit, n_shots: int, dtype=jnp.complex64
     par = np.asarray([k for k, g in enumerate(gates) if g[2] is not None], np.int32)
     slots = np.asarray([0 if g[2] is None else g[2] for g in gates], np.int32)
     scales = np.asarray([g[3] for g in gates])
-    is_power = np.asarray([g[0] in ("x", "y", "z", "xx", "yy", "zz") for g in gates])
+    a_mul, b_mul = multipliers([g[0] for g in gates])
     is_const = np.asarray([g[2] is None for g in gates])
     consts = np.stack([np.kron(np.asarray(gate_matrix(g[0], 0.0, dtype)), np.eye(2))
                        if len(g[1]) == 1 else np.asarray(gate_matrix(g[0], 0.0, dtype))
@@ -176,15 +175,9 @@ def shot_readouts(circuit: Circuit, n_shots: int, dtype=jnp.complex64
     rules = np.asarray([SHIFT_RULES[gates[k][0]] for k in par])  # [P, 2]: shift, coefficient
 
     def matrices(t: jax.Array) -> jax.Array:
-        """[G, 4, 4]: phase * (cos(h) I - i sin(h) P), h = t/2 (rotations) or pi t/2
-        (powers, phase e^{i pi t/2}); the constant gates as they are."""
-        h = jnp.where(is_power, jnp.pi * t / 2, t / 2)
-        phase = jnp.where(is_power, jnp.exp(1j * jnp.pi * t / 2), 1.0).astype(dtype)
-        eye = jnp.eye(4, dtype=dtype)
-        rot = (jnp.cos(h).astype(dtype)[:, None, None] * eye
-               - 1j * jnp.sin(h).astype(dtype)[:, None, None] * paulis.astype(dtype))
+        """[G, 4, 4]: the gate formula (gates.pauli_gates); the constant gates as they are."""
         return jnp.where(is_const[:, None, None], consts.astype(dtype),
-                         phase[:, None, None] * rot)
+                         pauli_gates(t, a_mul, b_mul, paulis, dtype))
 
     tables = (jnp.asarray(idx), jnp.asarray(inv))
 

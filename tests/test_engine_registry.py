@@ -1,0 +1,73 @@
+"""The engine registry: the defaults choose() picks, and every unsupported combination refused
+with a ConfigError when the model is configured (never silently ignored)."""
+
+import pytest
+
+from qrl.errors import ConfigError
+from qrl.models.qnetwork import ModelConfig, resolve_model
+from qrl.quantum import build_circuit
+from qrl.quantum.circuit import LayerStack
+from qrl.quantum.circuit.ansatz import hea_layer
+from qrl.quantum.engines.registry import ENGINE_NAMES, ENGINES, check, choose
+
+
+def test_auto_is_host_on_the_cpu_for_the_measured_circuits_and_not_elsewhere():
+    d5d = build_circuit("paper", 5, 2, "D")   # CartPole D5D
+    c5q = build_circuit("paper", 5, 3, "Q")   # MinAtar C5Q (Breakout's 3 actions)
+    for circuit in (d5d, c5q):
+        assert choose(circuit, "cpu", "adjoint") == "host"
+        assert choose(circuit, "gpu", "adjoint") == "heisenberg"
+        assert choose(circuit, "tpu", "adjoint") == "heisenberg"
+        assert choose(circuit, "cpu", "backprop") == "heisenberg"   # host: adjoint only
+        assert choose(circuit, "cpu", "parameter_shift") == "pairs"
+        assert choose(circuit, "cpu", "adjoint", shots=True) == "shots"
+    assert choose(build_circuit("paper", 10, 4, "Q"), "cpu", "adjoint") == "blocks"
+    assert choose(build_circuit("paper", 6, 4, "Q"), "cpu", "adjoint") == "heisenberg"
+
+
+def test_resolve_model_records_what_runs():
+    cpu = resolve_model(ModelConfig(variant="D5D"), "cpu")
+    assert (cpu.engine, cpu.conv) == ("host", "patches")
+    gpu = resolve_model(ModelConfig(variant="C5Q"), "gpu")
+    assert (gpu.engine, gpu.conv) == ("heisenberg", "xla")
+    kept = resolve_model(ModelConfig(variant="C5Q", engine="pairs", conv="xla"), "cpu")
+    assert (kept.engine, kept.conv) == ("pairs", "xla")
+    assert resolve_model(cpu, "cpu") == cpu   # a resumed run keeps what it recorded
+    shots = resolve_model(ModelConfig(variant="D5D", shots=100, diff="parameter_shift"), "cpu")
+    assert shots.engine == "shots"
+
+
+@pytest.mark.parametrize("fields, backend, words", [
+    ({"engine": "host", "diff": "parameter_shift"}, "cpu", "does not compute diff"),
+    ({"engine": "host", "diff": "backprop"}, "cpu", "does not compute diff"),
+    ({"engine": "host"}, "gpu", "cpu backend only"),
+    ({"engine": "blocks", "diff": "parameter_shift"}, "cpu", "does not compute diff"),
+    ({"engine": "heisenberg", "diff": "parameter_shift"}, "cpu", "does not compute diff"),
+    ({"engine": "pairs", "shots": 100, "diff": "parameter_shift"}, "cpu", "--shots"),
+    ({"engine": "host", "shots": 100}, "cpu", "--shots"),
+    ({"shots": 100}, "cpu", "does not compute diff 'adjoint'"),     # shots: shift rule only
+    ({"shots": 100, "diff": "backprop"}, "cpu", "does not compute diff 'backprop'"),
+    ({"engine": "shots"}, "cpu", "give --shots"),
+    ({"engine": "turbo"}, "cpu", "unknown engine"),
+    ({"diff": "finite"}, "cpu", "unknown diff"),
+])
+def test_unsupported_combinations_are_config_errors(fields, backend, words):
+    with pytest.raises(ConfigError, match=words):
+        resolve_model(ModelConfig(variant="D5D", **fields), backend)
+
+
+def test_heisenberg_needs_a_suffix_and_engines_keep_to_their_qubit_range():
+    enc = LayerStack(5)
+    enc.add("enc", [(hea_layer(range(5)), "input")])
+    no_suffix = enc.build(((0,),), "enc")
+    with pytest.raises(ConfigError, match="no weight-only layers"):
+        check("heisenberg", no_suffix, "cpu", "adjoint")
+    assert check("auto", no_suffix, "gpu", "adjoint") == "pairs"
+    big = build_circuit("paper", 16, 4, "Q")
+    assert ENGINES["heisenberg"].max_qubits < 17 <= ENGINES["pairs"].max_qubits + 1
+    assert check("pairs", big, "cpu", "adjoint") == "pairs"
+
+
+def test_every_typed_engine_is_registered():
+    assert set(ENGINE_NAMES) - {"auto"} <= set(ENGINES)
+    assert ENGINE_NAMES[0] == "auto"
