@@ -289,3 +289,26 @@ def test_host_built_4x4_matrices_and_angle_gradients_match_dense_products(which)
             assert abs(dtheta[r, k] - fd) < 1e-6 * max(1.0, abs(fd)), (r, k, dtheta[r, k], fd)
     with pytest.raises(ValueError, match="not monomial"):
         monomial(np.ones((1, 4, 4), complex))
+
+
+def test_a_slow_first_compile_says_what_it_does_once(monkeypatch, capsys):
+    """The handlers' first compile prints one start line and one 'done in' line on stderr;
+    a second use (or a fast cache load) prints nothing."""
+    import time
+
+    from qrl.quantum.engines import host, host_ffi
+
+    calls = []
+    monkeypatch.setattr(host_ffi, "handler", lambda kind, real: calls.append(kind) or
+                        time.sleep(0.2) or ("name", 0))
+    monkeypatch.setattr(host, "_WARMED", set())
+    monkeypatch.setattr(host, "SAY_AFTER_S", 0.05)
+    host._compiled(np.float32)
+    err = capsys.readouterr().err
+    assert "compiling the host circuit engine (float32; numba" in err
+    assert "done in" in err and err.count("\n") == 2
+    host._compiled(np.float32)
+    assert capsys.readouterr().err == "" and calls == ["forward", "backward"]
+    monkeypatch.setattr(host, "SAY_AFTER_S", 5.0)   # a fast load says nothing
+    host._compiled(np.float64)
+    assert capsys.readouterr().err == ""

@@ -238,7 +238,7 @@ def _compiled(real) -> None:
         print(f"compiling the host circuit engine ({key}; numba, once per machine; {place}) "
               "...", file=sys.stderr, flush=True)
 
-    timer = threading.Timer(3.0, say)
+    timer = threading.Timer(SAY_AFTER_S, say)
     timer.start()
     try:
         for kind in ("forward", "backward"):
@@ -252,6 +252,7 @@ def _compiled(real) -> None:
 
 
 _WARMED: set[str] = set()
+SAY_AFTER_S = 3.0  # a load from numba's cache takes about a second: no message then
 
 
 def _target(kind: str, real) -> str:
