@@ -95,7 +95,7 @@ def test_engine_flag_reaches_the_config_and_refuses_shift_rule(tmp_path):
            "--out", str(tmp_path / "x"), "--no-tensorboard"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode == 2, res.stderr[-500:]
-    assert "--engine host computes exact adjoint gradients" in res.stderr
+    assert "engine 'host' does not compute diff 'parameter_shift'" in res.stderr
     assert "Traceback" not in res.stderr
 
 
