@@ -252,7 +252,7 @@ def _compiled(real) -> None:
 
 
 _WARMED: set[str] = set()
-SAY_AFTER_S = 15.0  # a load from numba's cache: ~1 s idle, 6 s on a loaded 2-core box; no message then
+SAY_AFTER_S = 15.0  # a cache load: ~1 s idle, 6-9 s on the loaded 2-core box (no message)
 
 
 def _target(kind: str, real) -> str:
