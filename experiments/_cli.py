@@ -81,6 +81,7 @@ def add_resume_flags(p: argparse.ArgumentParser) -> None:
 def start_run(config, out, resume: bool, note: str = "", from_step: int | None = None) -> dict:
     """Check and build everything first (refusals are one line and nothing is written or
     printed before them), then print `note` and the config and run; results.json's content."""
+    from qrl.models.qnetwork import resolve_model
     from qrl.train.preflight import preflight
     from qrl.train.runner import check_out, run
 
@@ -92,6 +93,7 @@ def start_run(config, out, resume: bool, note: str = "", from_step: int | None =
     if from_step is not None and not resume:
         raise ConfigError("--from-step goes with --resume R (it picks R's checkpoint)")
     check_out(Path(out), resume)
+    config = dataclasses.replace(config, model=resolve_model(config.model))
     preflight(config)
     extra = {} if from_step is None else {"from_step": from_step}
     return run(config, out, resume=resume, checked=True, announce=announce, **extra)
@@ -220,7 +222,7 @@ def add_shots_flag(p: argparse.ArgumentParser) -> None:
 
 def add_engine_flag(p: argparse.ArgumentParser) -> None:
     """`--engine`: the circuit simulator (qrl/quantum/engines.py); auto picks by size."""
-    from qrl.quantum.engines import METHODS
+    from qrl.quantum.engines.registry import ENGINE_NAMES as METHODS
 
     p.add_argument("--engine", default="auto", choices=METHODS,
                    help="circuit simulator: auto (by size and backend), heisenberg, "
@@ -231,10 +233,10 @@ def add_conv_flag(p: argparse.ArgumentParser) -> None:
     """`--conv`: how conv layers compute (qrl/models/patch_conv.py)."""
     from qrl.models.patch_conv import CONV_IMPLS
 
-    p.add_argument("--conv", default="xla", choices=CONV_IMPLS,
-                   help="conv layers: xla (XLA's convolution) or patches (the same "
-                        "layer as one matrix product over image patches; much faster on a CPU "
-                        "when seeds are vmapped, as in MinAtar runs)")
+    p.add_argument("--conv", default="auto", choices=CONV_IMPLS,
+                   help="conv layers: auto (default: patches on the CPU, xla elsewhere), xla "
+                        "(XLA's convolution) or patches (the same layer as one matrix product "
+                        "over image patches; much faster on a CPU when seeds are vmapped)")
 
 
 def agent_from_args(defaults, args: argparse.Namespace, total_frames: int):

@@ -4,6 +4,7 @@ leaves nothing behind that it created."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import sys
@@ -12,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from qrl.errors import ConfigError
+from qrl.models.qnetwork import resolve_model
 from qrl.train import config_record
 from qrl.train.config import RunConfig
 from qrl.train.control import Diverged, Interrupted
@@ -116,6 +118,7 @@ def run(config: RunConfig, out: Path, resume: bool = False, checked: bool = Fals
     after every refusal)."""
     from qrl.train.provenance import resolved
 
+    config = dataclasses.replace(config, model=resolve_model(config.model))
     out = Path(out)
     check_out(out, resume)
     if not checked:

@@ -20,12 +20,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from qrl.quantum.adjoint import SweepOps
 from qrl.quantum.circuit import Circuit
-from qrl.quantum.simulate import LayerPlan, make_plan
-from qrl.quantum.unitary import MomentPlan, make_moment_plan, moment_unitary
-
-HIGHEST = jax.lax.Precision.HIGHEST
+from qrl.quantum.engines.unitary import MomentPlan, make_moment_plan, moment_unitary
+from qrl.quantum.gradients.adjoint import SweepOps
+from qrl.quantum.plan import LayerPlan, make_plan
+from qrl.quantum.precision import HIGHEST
 
 
 def suffix_start(circuit: Circuit) -> int | None:
