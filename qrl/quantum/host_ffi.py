@@ -2,12 +2,20 @@
 compiled program, with no Python (a `jax.pure_callback` cost 0.25-2 ms per call here).
 
 A handler reads XLA's call frame (xla/ffi/api/c_api.h: the frame, its argument and result
-lists, each buffer's data pointer and dims) through raw 64-bit words, answers XLA's
-metadata query (API version 0.1), and runs host_kernels on the buffers. Operands come
-vmapped with every leading axis broadcast (`vmap_method="broadcast_all"`): the handler
-folds those axes into the samples axis (one long row per amplitude, as the loops want)
-and unfolds the results. The plan's static arrays travel as operands, so one handler
-serves every circuit; one handler per real dtype (float32, float64).
+lists, each buffer's data pointer and dims) as 64-bit words at the offsets of FFI API 0.1 to
+0.3, answers XLA's metadata query (this handler is written for API 0.1, no traits), and runs
+host_kernels on the buffers. It never reads a layout it does not know: every call first
+checks the API version and every struct_size XLA hands it (`_fault`), and refuses through
+the API's own error (FAILED_PRECONDITION, a one-line message saying to use --engine pairs);
+where even that function is out of reach (an unknown API), it reads and writes nothing and
+leaves the metadata at version 0.0, which XLA refuses at registration. Before the first
+compile, `check_ffi` registers a probe that reports what XLA hands it and raises a
+ConfigError naming the versions on a mismatch.
+
+Operands come vmapped with every leading axis broadcast (`vmap_method="broadcast_all"`):
+the handler folds those axes into the samples axis (one long row per amplitude, as the
+loops want) and unfolds the results. The plan's static arrays travel as operands, so one
+handler serves every circuit; one handler per real dtype (float32, float64).
 
 Forward target, args: ints [7 + 4 n_ops + P 2^n + 2 N2 K + N2 + 5 N4 K4 + N4] (n, n_ops,
 P, N2, K, N4, K4, program, perms, the 2x2 ops' members, Paulis and shared-op flags, the
@@ -18,22 +26,82 @@ results: readouts [..., B, R], psi [..., 2, 2^n, B]. Backward target, args: the 
 psi, ct [..., B, R]; results: d/d(angle) of the per-sample rows [..., As, B] and of the
 shared rows [..., Ah] (summed over the samples). Every op's matrix is built here from its
 gates' trig, a shared op's once per problem.
+
+The compiled handlers are cached by numba (public `cache=True`) in a folder of their own
+whose name carries a hash of host_kernels.py (numba checks a cache against the function's
+own file only, and the handlers embed host_kernels' loops): an edit of the kernels gets a
+fresh folder, and nothing is ever deleted implicitly.
 """
 
 from __future__ import annotations
 
 import hashlib
+import os
+import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numba as nb
 import numpy as np
+from llvmlite import ir
 from numba import carray, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from qrl.errors import ConfigError
 from qrl.quantum import host_kernels as hk
 
-_jit = nb.njit(cache=True, nogil=True)
+# Not cached on their own: they are compiled into the cached handlers, whose cache folder
+# follows host_kernels.py (their own cache would follow host_ffi.py only).
+_jit = nb.njit(nogil=True)
+
+# The layout this decoder reads (c_api.h; sizes in bytes, pointers and size_t 8 bytes).
+# XLA_FFI_CallFrame: struct_size, extension_start, api, ctx, stage, then XLA_FFI_Args
+# (words 5-9: struct_size, extension_start, size, types, args), XLA_FFI_Rets (10-14),
+# XLA_FFI_Attrs (15-20); XLA_FFI_Api: struct_size, extension_start, api_version
+# (struct_size, extension_start, major, minor), internal_api, XLA_FFI_Error_Create (word 6).
+_API_MAJOR, _API_MINOR_LO, _API_MINOR_HI = 0, 1, 3  # the API versions checked against
+_FRAME_SIZE = 168  # XLA_FFI_CallFrame_STRUCT_SIZE (through attrs): at least this
+_ARGS_SIZE = _RETS_SIZE = 40  # embedded in the frame: exactly this
+_API_SIZE = 56  # XLA_FFI_Api through XLA_FFI_Error_Create: at least this
+_VERSION_SIZE = 24  # XLA_FFI_Api_Version, embedded: exactly this
+_ERROR_ARGS_SIZE = 32  # XLA_FFI_Error_Create_Args
+_EXTENSION_SIZE = 24  # XLA_FFI_Extension_Base: at least this
+_METADATA_EXTENSION_SIZE = 32  # XLA_FFI_Metadata_Extension: at least this
+_METADATA_SIZE = 36  # XLA_FFI_Metadata (through traits): at least this
+_BUFFER_SIZE = 48  # XLA_FFI_Buffer (through dims): at least this
+_STAGE_EXECUTE, _TYPE_BUFFER, _EXT_METADATA = 3, 1, 1
+_S32, _F32, _F64 = 4, 11, 12  # XLA_FFI_DataType
+_FAILED_PRECONDITION = 9  # XLA_FFI_Error_Code
+
+# What `check_ffi` compares the probe's report with (Python only: the compiled handlers
+# hold their own copies of the constants above).
+EXPECTED = {"frame": _FRAME_SIZE, "args": _ARGS_SIZE, "rets": _RETS_SIZE,
+            "api": _API_SIZE, "major": _API_MAJOR,
+            "minor": (_API_MINOR_LO, _API_MINOR_HI)}
+
+# Why a call is refused: 1-5 leave the API's error function out of reach (refused by
+# reading and writing nothing), 6 on are reported through it.
+_FAULTS = ("", "call frame struct_size", "api pointer", "XLA_FFI_Api struct_size",
+           "XLA_FFI_Api_Version struct_size", "FFI API major version",
+           "FFI API minor version", "XLA_FFI_Args struct_size", "XLA_FFI_Rets struct_size",
+           "execution stage", "extension struct_size", "metadata extension struct_size",
+           "XLA_FFI_Metadata struct_size", "metadata XLA_FFI_Api_Version struct_size",
+           "argument count", "result count", "argument type", "result type",
+           "XLA_FFI_Buffer struct_size", "buffer dtype")
+_REPORTABLE = 6
+_FAULT_NAMES = np.frombuffer("".join(_FAULTS).encode(), np.uint8)
+_FAULT_START = np.cumsum([0] + [len(f) for f in _FAULTS]).astype(np.int64)
+_SAY = [np.frombuffer(s.encode(), np.uint8) for s in (
+    "qrl host engine: XLA handed a call frame this handler was not written for (",
+    " is ", ", expected ", "; XLA FFI API ",
+    "); use --engine pairs, or a jax whose XLA FFI API is 0.1 to 0.3")]
+_SAY0, _SAY1, _SAY2, _SAY3, _SAY4 = _SAY
+_PROBE = np.frombuffer(b"qrl-host-probe", np.uint8)
+_PROBE_KEYS = [np.frombuffer(s.encode(), np.uint8) for s in (
+    " frame=", " args=", " rets=", " api=", " major=", " minor=")]
+_PK0, _PK1, _PK2, _PK3, _PK4, _PK5 = _PROBE_KEYS
 
 
 @intrinsic
@@ -47,28 +115,216 @@ def _ptr(typingctx, addr):
     return sig, codegen
 
 
+@intrinsic
+def _addr(typingctx, ptr):
+    """A void pointer as an int64 address."""
+    sig = types.int64(types.voidptr)
+
+    def codegen(context, builder, signature, args):
+        return builder.ptrtoint(args[0], ir.IntType(64))
+
+    return sig, codegen
+
+
+@intrinsic
+def _call_c(typingctx, fn, arg):
+    """Call the C function at address fn (void *f(void *)) with the address arg; its result
+    as an address."""
+    sig = types.int64(types.int64, types.int64)
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(cgutils.voidptr_t, [cgutils.voidptr_t])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        out = builder.call(f, [builder.inttoptr(args[1], cgutils.voidptr_t)])
+        return builder.ptrtoint(out, ir.IntType(64))
+
+    return sig, codegen
+
+
 @_jit
-def _answer_metadata(frame) -> bool:
-    """Fill XLA's metadata query (API version 0.1, no traits) if this call is one."""
-    w = carray(frame, (22,), np.int64)
-    ext = w[1]
-    while ext != 0:
-        e = carray(_ptr(ext), (4,), np.int64)
-        if (e[1] & 0xFFFFFFFF) == 1:  # XLA_FFI_Extension_Metadata
-            m = carray(_ptr(e[3]), (9,), np.int32)
-            m[6], m[7], m[8] = 0, 1, 0
-            return True
+def _words(addr, n):
+    return carray(_ptr(addr), (n,), np.int64)
+
+
+@_jit
+def _api_version(api):
+    """(major, minor) of XLA_FFI_Api's api_version (bytes 32 and 36)."""
+    v = carray(_ptr(api + 32), (2,), np.int32)
+    return v[0], v[1]
+
+
+@_jit
+def _api_fault(addr):
+    """(fault, got, want) of the frame's header and API: 0 where both are known."""
+    size = _words(addr, 1)[0]
+    if size < _FRAME_SIZE:
+        return 1, size, _FRAME_SIZE
+    w = _words(addr, 21)
+    api = w[2]
+    if api == 0:
+        return 2, 0, 1
+    a = _words(api, 3)
+    if a[0] < _API_SIZE:
+        return 3, a[0], _API_SIZE
+    if a[2] != _VERSION_SIZE:
+        return 4, a[2], _VERSION_SIZE
+    major, minor = _api_version(api)
+    if major != _API_MAJOR:
+        return 5, major, _API_MAJOR
+    if minor < _API_MINOR_LO or minor > _API_MINOR_HI:
+        return 6, minor, _API_MINOR_HI
+    if w[5] != _ARGS_SIZE:
+        return 7, w[5], _ARGS_SIZE
+    if w[10] != _RETS_SIZE:
+        return 8, w[10], _RETS_SIZE
+    stage = carray(_ptr(addr + 32), (1,), np.int32)[0]
+    if stage != _STAGE_EXECUTE:
+        return 9, stage, _STAGE_EXECUTE
+    return 0, 0, 0
+
+
+@_jit
+def _metadata_extension(addr):
+    """(fault, got, want, address of XLA_FFI_Metadata or 0 if this is no metadata query)."""
+    ext = _words(addr, 2)[1]
+    for _ in range(64):  # a chain, not a cycle
+        if ext == 0:
+            break
+        e = _words(ext, 1)
+        if e[0] < _EXTENSION_SIZE:
+            return 10, e[0], _EXTENSION_SIZE, 0
+        e = _words(ext, 3)
+        if (e[1] & 0xFFFFFFFF) == _EXT_METADATA:
+            if e[0] < _METADATA_EXTENSION_SIZE:
+                return 11, e[0], _METADATA_EXTENSION_SIZE, 0
+            m = _words(_words(ext, 4)[3], 2)
+            if m[0] < _METADATA_SIZE:
+                return 12, m[0], _METADATA_SIZE, 0
+            if m[1] != _VERSION_SIZE:
+                return 13, m[1], _VERSION_SIZE, 0
+            return 0, 0, 0, _words(ext, 4)[3]
         ext = e[2]
-    return False
+    return 0, 0, 0, 0
+
+
+@_jit
+def _operand_fault(lst, types_at, n, n_want, real, ints_first, count_fault):
+    """(fault, got, want) of an argument or result list: count, types, buffers, dtypes."""
+    if n != n_want:
+        return count_fault, n, n_want
+    kinds = carray(_ptr(types_at), (n,), np.int32)
+    bufs = carray(_ptr(lst), (n,), np.int64)
+    for i in range(n):
+        if kinds[i] != _TYPE_BUFFER:
+            return count_fault + 2, kinds[i], _TYPE_BUFFER
+        b = _words(bufs[i], 1)
+        if b[0] < _BUFFER_SIZE:
+            return 18, b[0], _BUFFER_SIZE
+        dtype = carray(_ptr(bufs[i] + 16), (1,), np.int32)[0]
+        want = _S32 if ints_first and i == 0 else real
+        if dtype != want:
+            return 19, dtype, want
+    return 0, 0, 0
+
+
+@_jit
+def _fault(addr, n_args, real):
+    """(fault, got, want) of one call to a handler with n_args arguments (the int plan,
+    then reals of XLA dtype `real`) and two real results: 0 where everything it reads is
+    a layout it knows; a metadata query is checked down to the metadata it fills."""
+    f, got, want = _api_fault(addr)
+    if f:
+        return f, got, want
+    f, got, want, meta = _metadata_extension(addr)
+    if f or meta:
+        return f, got, want
+    w = _words(addr, 21)
+    f, got, want = _operand_fault(w[9], w[8], w[7], n_args, real, True, 14)
+    if f:
+        return f, got, want
+    return _operand_fault(w[14], w[13], w[12], 2, real, False, 15)
+
+
+@_jit
+def _put(buf, pos, src):
+    buf[pos:pos + src.shape[0]] = src
+    return pos + src.shape[0]
+
+
+@_jit
+def _put_int(buf, pos, v):
+    """Write v in decimal at buf[pos:]; the position after it."""
+    if v < 0:
+        buf[pos] = 45
+        pos += 1
+        v = -v
+    digits = np.empty(20, np.uint8)
+    n = 0
+    while True:
+        digits[n] = 48 + v % 10
+        n += 1
+        v //= 10
+        if v == 0:
+            break
+    for i in range(n):
+        buf[pos + i] = digits[n - 1 - i]
+    return pos + n
+
+
+@_jit
+def _error(addr, buf, n):
+    """XLA_FFI_Error_Create(FAILED_PRECONDITION, buf[:n]) through the frame's API (known
+    to be reachable); the error's address."""
+    buf[n] = 0
+    api = _words(addr, 3)[2]
+    args = np.zeros(4, np.int64)  # XLA_FFI_Error_Create_Args
+    args[0] = _ERROR_ARGS_SIZE
+    args[2] = buf.ctypes.data
+    args[3] = _FAILED_PRECONDITION
+    err = _call_c(_words(api, 7)[6], args.ctypes.data)
+    if buf[0] + args[0] < 0:  # keeps both arrays alive through the call
+        return 0
+    return err
+
+
+@_jit
+def _refuse(addr, fault, got, want):
+    """The error a handler returns for a fault: XLA's error saying what differs and what to
+    do, or 0 (nothing read, nothing written) where the API's error function is out of
+    reach."""
+    if fault < _REPORTABLE:
+        return 0
+    buf = np.zeros(512, np.uint8)
+    pos = _put(buf, 0, _SAY0)
+    pos = _put(buf, pos, _FAULT_NAMES[_FAULT_START[fault]:_FAULT_START[fault + 1]])
+    pos = _put_int(buf, _put(buf, pos, _SAY1), got)
+    pos = _put_int(buf, _put(buf, pos, _SAY2), want)
+    major, minor = _api_version(_words(addr, 3)[2])
+    pos = _put_int(buf, _put(buf, pos, _SAY3), major)
+    buf[pos] = 46
+    pos = _put(buf, _put_int(buf, pos + 1, minor), _SAY4)
+    return _error(addr, buf, pos)
+
+
+@_jit
+def _answer_metadata(addr) -> bool:
+    """Fill XLA's metadata query (API version 0.1, no traits) if this call is one (the
+    query already checked by _fault)."""
+    meta = _metadata_extension(addr)[3]
+    if meta == 0:
+        return False
+    m = carray(_ptr(meta), (9,), np.int32)
+    m[6], m[7], m[8] = 0, 1, 0
+    return True
 
 
 @_jit
 def _buffer(frame, results, i, like):
     """Buffer i of the call's arguments (or results): flat data (dtype of `like`) and dims."""
-    w = carray(frame, (22,), np.int64)
+    w = _words(frame, 21)
     n = w[12] if results else w[7]
     lst = carray(_ptr(w[14] if results else w[9]), (n,), np.int64)
-    b = carray(_ptr(lst[i]), (6,), np.int64)
+    b = _words(lst[i], 6)
     rank = b[4]
     dims = carray(_ptr(b[5]), (rank,), np.int64).copy() if rank else np.zeros(0, np.int64)
     size = 1
@@ -321,27 +577,80 @@ _SIG = types.voidptr(types.voidptr)
 
 
 def forward_f32(frame):
-    if not _answer_metadata(frame):
-        forward_frame(frame, np.empty(0, np.float32))
+    addr = _addr(frame)
+    fault, got, want = _fault(addr, 4, _F32)
+    if fault:
+        return _ptr(_refuse(addr, fault, got, want))
+    if not _answer_metadata(addr):
+        forward_frame(addr, np.empty(0, np.float32))
     return _ptr(0)
 
 
 def forward_f64(frame):
-    if not _answer_metadata(frame):
-        forward_frame(frame, np.empty(0, np.float64))
+    addr = _addr(frame)
+    fault, got, want = _fault(addr, 4, _F64)
+    if fault:
+        return _ptr(_refuse(addr, fault, got, want))
+    if not _answer_metadata(addr):
+        forward_frame(addr, np.empty(0, np.float64))
     return _ptr(0)
 
 
 def backward_f32(frame):
-    if not _answer_metadata(frame):
-        backward_frame(frame, np.empty(0, np.float32))
+    addr = _addr(frame)
+    fault, got, want = _fault(addr, 6, _F32)
+    if fault:
+        return _ptr(_refuse(addr, fault, got, want))
+    if not _answer_metadata(addr):
+        backward_frame(addr, np.empty(0, np.float32))
     return _ptr(0)
 
 
 def backward_f64(frame):
-    if not _answer_metadata(frame):
-        backward_frame(frame, np.empty(0, np.float64))
+    addr = _addr(frame)
+    fault, got, want = _fault(addr, 6, _F64)
+    if fault:
+        return _ptr(_refuse(addr, fault, got, want))
+    if not _answer_metadata(addr):
+        backward_frame(addr, np.empty(0, np.float64))
     return _ptr(0)
+
+
+@_jit
+def _probe_report(addr):
+    """The probe's error, saying what XLA hands it (the frame's, XLA_FFI_Args' and
+    XLA_FFI_Rets' struct_size, XLA_FFI_Api's and its version; -1 where the frame is too
+    short to hold them), or 0 where the API's error function is out of reach."""
+    size = _words(addr, 1)[0]
+    if size < 24:
+        return 0
+    api = _words(addr, 3)[2]
+    if api == 0:
+        return 0
+    a = _words(api, 3)
+    if a[0] < _API_SIZE or a[2] != _VERSION_SIZE:
+        return 0
+    major, minor = _api_version(api)
+    if major != _API_MAJOR:
+        return 0
+    n_args = n_rets = -1
+    if size >= _FRAME_SIZE:
+        w = _words(addr, 21)
+        n_args, n_rets = w[5], w[10]
+    buf = np.zeros(256, np.uint8)
+    pos = _put(buf, 0, _PROBE)
+    pos = _put_int(buf, _put(buf, pos, _PK0), size)
+    pos = _put_int(buf, _put(buf, pos, _PK1), n_args)
+    pos = _put_int(buf, _put(buf, pos, _PK2), n_rets)
+    pos = _put_int(buf, _put(buf, pos, _PK3), a[0])
+    pos = _put_int(buf, _put(buf, pos, _PK4), major)
+    pos = _put_int(buf, _put(buf, pos, _PK5), minor)
+    return _error(addr, buf, pos)
+
+
+def probe(frame):
+    """Always refuses, saying what it was handed (see check_ffi)."""
+    return _ptr(_probe_report(_addr(frame)))
 
 
 _HANDLERS = {("forward", np.dtype(np.float32)): forward_f32,
@@ -349,17 +658,96 @@ _HANDLERS = {("forward", np.dtype(np.float32)): forward_f32,
              ("backward", np.dtype(np.float32)): backward_f32,
              ("backward", np.dtype(np.float64)): backward_f64}
 _COMPILED: dict = {}
+_CHECKED: list[str] = []
 
 
 def handler(kind: str, real) -> tuple[str, int]:
     """The target name and C address of one handler, compiled (or loaded from numba's
-    cache) on first use: the first compile of a dtype's pair takes minutes on a small CPU,
-    later processes load it in seconds."""
+    cache) on first use, after `check_ffi`: the first compile of a dtype's pair takes
+    minutes on a small CPU, later processes load it in seconds."""
     key = (kind, np.dtype(real))
     if key not in _COMPILED:
-        _COMPILED[key] = nb.cfunc(_SIG, cache=True)(_HANDLERS[key])
+        check_ffi()
+        _COMPILED[key] = _compile(_HANDLERS[key])
     fn = _HANDLERS[key]
     return f"qrl_host_{fn.__name__}", _COMPILED[key].address
+
+
+def check_ffi() -> str:
+    """Refuse, with a ConfigError naming the versions and saying to use `--engine pairs`,
+    a jax whose XLA FFI hands the handlers a layout they were not written for; the API
+    version ("0.3") otherwise. Registers a probe that always refuses, saying what XLA
+    handed it (XLA calls a handler at registration to ask for its metadata), and compares
+    that with EXPECTED; checked once per process."""
+    if _CHECKED:
+        return _CHECKED[0]
+    import jax
+
+    jax.devices("cpu")  # registration runs at once only with the CPU backend up
+    try:
+        jax.ffi.register_ffi_target("qrl_host_probe", jax.ffi.pycapsule(
+            _compile(probe).address), platform="cpu")
+        said = ""
+    except Exception as e:  # noqa: BLE001 (the probe's report is XLA's error)
+        said = str(e)
+    found = re.search(r"qrl-host-probe frame=(-?\d+) args=(-?\d+) rets=(-?\d+) "
+                      r"api=(-?\d+) major=(-?\d+) minor=(-?\d+)", said)
+    where = f"jax {jax.__version__}, whose headers say XLA FFI API {header_version()}"
+    if found is None:
+        raise ConfigError(f"host engine: this jax's XLA FFI API is not one its handlers "
+                          f"know ({where}); use --engine pairs, or a jax whose XLA FFI "
+                          f"API is 0.1 to 0.3")
+    seen = dict(zip(("frame", "args", "rets", "api", "major", "minor"),
+                    map(int, found.groups()), strict=True))
+    version = f"{seen['major']}.{seen['minor']}"
+    lo, hi = EXPECTED["minor"]
+    wrong = [f"{k} struct_size {seen[k]}, expected {'at least ' if k in ('frame', 'api') else ''}"
+             f"{EXPECTED[k]}" for k in ("frame", "args", "rets", "api")
+             if (seen[k] < EXPECTED[k] if k in ("frame", "api") else seen[k] != EXPECTED[k])]
+    if seen["major"] != EXPECTED["major"] or not lo <= seen["minor"] <= hi:
+        wrong.insert(0, f"API version {version}, expected {EXPECTED['major']}.{lo} to "
+                        f"{EXPECTED['major']}.{hi}")
+    if wrong:
+        raise ConfigError(f"host engine: XLA's FFI is not the layout its handlers read "
+                          f"({'; '.join(wrong)}; {where}); use --engine pairs, or a jax "
+                          f"whose XLA FFI API is {EXPECTED['major']}.{lo} to "
+                          f"{EXPECTED['major']}.{hi}")
+    _CHECKED.append(version)
+    return version
+
+
+def header_version() -> str:
+    """XLA_FFI_API_MAJOR.MINOR of the c_api.h that jax ships ("unknown" without it)."""
+    try:
+        import jax
+
+        text = (Path(jax.ffi.include_dir()) / "xla/ffi/api/c_api.h").read_text()
+        major = re.search(r"#define XLA_FFI_API_MAJOR (\d+)", text)
+        minor = re.search(r"#define XLA_FFI_API_MINOR (\d+)", text)
+        return f"{major.group(1)}.{minor.group(1)}"
+    except (OSError, AttributeError):
+        return "unknown"
+
+
+def _compile(fn):
+    """fn as a cfunc, cached in cache_folder() (uncached where no folder is writable)."""
+    folder = cache_folder()
+    if folder is None:
+        return nb.cfunc(_SIG)(fn)
+    with _numba_cache_dir(folder):
+        return nb.cfunc(_SIG, cache=True)(fn)
+
+
+@contextmanager
+def _numba_cache_dir(folder: Path) -> Iterator[None]:
+    """numba.config.CACHE_DIR (NUMBA_CACHE_DIR) set to folder while a cached function is
+    made: numba picks its cache's place then."""
+    saved = nb.config.CACHE_DIR
+    nb.config.CACHE_DIR = str(folder)
+    try:
+        yield
+    finally:
+        nb.config.CACHE_DIR = saved
 
 
 def kernels_digest() -> str:
@@ -367,37 +755,44 @@ def kernels_digest() -> str:
     return hashlib.sha256(Path(hk.__file__).read_bytes()).hexdigest()[:16]
 
 
-def cache_folder() -> Path:
-    """Where numba caches this module: the folder numba itself picks (in-tree,
-    NUMBA_CACHE_DIR or the user's cache), else the in-tree guess."""
-    try:
-        from numba.core.caching import CacheImpl
-
-        for locator in CacheImpl._locator_classes:
-            found = locator.from_function(forward_f32, __file__)
-            if found is not None:
-                return Path(found.get_cache_path())
-    except Exception:  # a numba without these internals
-        pass
-    return Path(__file__).parent / "__pycache__"
+def cache_folder() -> Path | None:
+    """Where the handlers are cached: host_ffi-<numba version>-<kernels' hash> in the
+    user's NUMBA_CACHE_DIR if set, else in this package's __pycache__, else in the user's
+    cache folder; None where none is writable (the handlers are then compiled per
+    process)."""
+    name = f"host_ffi-{nb.__version__}-{kernels_digest()}"
+    user = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    roots = [Path(nb.config.CACHE_DIR)] if nb.config.CACHE_DIR else []
+    for root in [*roots, Path(__file__).parent / "__pycache__", Path(user) / "qrl"]:
+        folder = root / name
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            probe_file = folder / f".write-check-{os.getpid()}"
+            probe_file.touch()
+            probe_file.unlink()
+            return folder
+        except OSError:
+            continue
+    return None
 
 
 def drop_stale_cache(folder: Path, digest: str) -> bool:
-    """Numba checks a cached function against its own file only, so this module's cached
-    handlers would outlive an edit of host_kernels.py. The cache carries the kernels'
-    hash; on a mismatch its host_ffi entries are removed (rebuilt on first use). True if
-    it removed them."""
+    """An explicit clean-up (qrl never calls it on its own): for a folder that holds
+    host_ffi's numba entries of whatever kernels (as the in-tree __pycache__ of earlier
+    qrl versions did), remove those entries unless its stamp says `digest`, and stamp it.
+    Only regular files named host_ffi.*.nbi / .nbc directly inside folder go; links are
+    neither followed nor removed. True if it removed them."""
     stamp = folder / "host_ffi.kernels-hash"
     try:
-        if stamp.exists() and stamp.read_text() == digest:
+        if folder.is_symlink() or stamp.is_symlink() or not folder.is_dir():
             return False
-        for f in [*folder.glob("host_ffi.*.nbi"), *folder.glob("host_ffi.*.nbc")]:
-            f.unlink(missing_ok=True)
-        folder.mkdir(parents=True, exist_ok=True)
+        if stamp.is_file() and stamp.read_text() == digest:
+            return False
+        for f in folder.iterdir():
+            if (f.name.startswith("host_ffi.") and f.suffix in (".nbi", ".nbc")
+                    and not f.is_symlink() and f.is_file()):
+                f.unlink()
         stamp.write_text(digest)
         return True
-    except OSError:  # a read-only cache: numba then compiles in memory anyway
+    except OSError:  # a read-only folder: nothing to do
         return False
-
-
-drop_stale_cache(cache_folder(), kernels_digest())
