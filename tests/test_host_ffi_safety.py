@@ -169,8 +169,8 @@ def test_check_ffi_accepts_this_jax_and_reads_its_version(fresh_check):
 
 
 @pytest.mark.parametrize("key,planted,said", [
-    ("args", 48, "args struct_size 40, expected 48"),
-    ("frame", 176, "frame struct_size 168, expected at least 176"),
+    ("args", 48, "XLA_FFI_Args struct_size 40, expected 48"),
+    ("frame", 176, "XLA_FFI_CallFrame struct_size 168, expected at least 176"),
     ("minor", (1, 2), "API version 0.3, expected 0.1 to 0.2"),
 ])
 def test_check_ffi_refuses_a_planted_mismatch(fresh_check, monkeypatch, key, planted, said):

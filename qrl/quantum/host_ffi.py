@@ -80,6 +80,9 @@ _FAILED_PRECONDITION = 9  # XLA_FFI_Error_Code
 EXPECTED = {"frame": _FRAME_SIZE, "args": _ARGS_SIZE, "rets": _RETS_SIZE,
             "api": _API_SIZE, "major": _API_MAJOR,
             "minor": (_API_MINOR_LO, _API_MINOR_HI)}
+_STRUCTS = {"frame": "XLA_FFI_CallFrame", "args": "XLA_FFI_Args", "rets": "XLA_FFI_Rets",
+            "api": "XLA_FFI_Api"}
+_AT_LEAST = ("frame", "api")  # structs read through a pointer: a longer one keeps its prefix
 
 # Why a call is refused: 1-5 leave the API's error function out of reach (refused by
 # reading and writing nothing), 6 on are reported through it.
@@ -692,28 +695,36 @@ def check_ffi() -> str:
         said = str(e)
     found = re.search(r"qrl-host-probe frame=(-?\d+) args=(-?\d+) rets=(-?\d+) "
                       r"api=(-?\d+) major=(-?\d+) minor=(-?\d+)", said)
+    lo, hi = EXPECTED["minor"]
+    todo = (f"use --engine pairs, or a jax whose XLA FFI API is {EXPECTED['major']}.{lo} "
+            f"to {EXPECTED['major']}.{hi}")
     where = f"jax {jax.__version__}, whose headers say XLA FFI API {header_version()}"
     if found is None:
         raise ConfigError(f"host engine: this jax's XLA FFI API is not one its handlers "
-                          f"know ({where}); use --engine pairs, or a jax whose XLA FFI "
-                          f"API is 0.1 to 0.3")
+                          f"know ({where}); {todo}")
     seen = dict(zip(("frame", "args", "rets", "api", "major", "minor"),
                     map(int, found.groups()), strict=True))
-    version = f"{seen['major']}.{seen['minor']}"
-    lo, hi = EXPECTED["minor"]
-    wrong = [f"{k} struct_size {seen[k]}, expected {'at least ' if k in ('frame', 'api') else ''}"
-             f"{EXPECTED[k]}" for k in ("frame", "args", "rets", "api")
-             if (seen[k] < EXPECTED[k] if k in ("frame", "api") else seen[k] != EXPECTED[k])]
-    if seen["major"] != EXPECTED["major"] or not lo <= seen["minor"] <= hi:
-        wrong.insert(0, f"API version {version}, expected {EXPECTED['major']}.{lo} to "
-                        f"{EXPECTED['major']}.{hi}")
+    wrong = _mismatches(seen)
     if wrong:
         raise ConfigError(f"host engine: XLA's FFI is not the layout its handlers read "
-                          f"({'; '.join(wrong)}; {where}); use --engine pairs, or a jax "
-                          f"whose XLA FFI API is {EXPECTED['major']}.{lo} to "
-                          f"{EXPECTED['major']}.{hi}")
-    _CHECKED.append(version)
-    return version
+                          f"({'; '.join(wrong)}; {where}); {todo}")
+    _CHECKED.append(f"{seen['major']}.{seen['minor']}")
+    return _CHECKED[0]
+
+
+def _mismatches(seen: dict[str, int]) -> list[str]:
+    """What the probe saw that EXPECTED does not allow, in words."""
+    major, (lo, hi) = EXPECTED["major"], EXPECTED["minor"]
+    wrong = []
+    if seen["major"] != major or not lo <= seen["minor"] <= hi:
+        wrong.append(f"API version {seen['major']}.{seen['minor']}, expected {major}.{lo} "
+                     f"to {major}.{hi}")
+    for key, struct in _STRUCTS.items():
+        got, want = seen[key], EXPECTED[key]
+        if got < want if key in _AT_LEAST else got != want:
+            least = "at least " if key in _AT_LEAST else ""
+            wrong.append(f"{struct} struct_size {got}, expected {least}{want}")
+    return wrong
 
 
 def header_version() -> str:
