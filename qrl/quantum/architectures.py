@@ -1,4 +1,5 @@
-"""The two architectures of SPEC section 3: "paper" (the default) and "released" (TFQ code)."""
+"""The architectures: SPEC section 3's "paper" (the default) and "released" (TFQ code), and
+SPEC section 8's "reupload" (built in qrl/quantum/reuploading.py)."""
 
 from __future__ import annotations
 
@@ -6,8 +7,9 @@ import numpy as np
 
 from qrl.quantum.blocks import hea_layer, pool_layer, qcnn_layer
 from qrl.quantum.circuit import Block, Circuit, Gate, LayerStack
+from qrl.quantum.reuploading import reuploading_circuit
 
-ARCHITECTURES = ("paper", "released")
+ARCHITECTURES = ("paper", "released", "reupload")
 OUTPUTS = ("Q", "D")
 SYMBOL_ORDERS = ("circuit", "tfq_sorted")
 QUBIT_RANGE = (4, 16)
@@ -51,8 +53,15 @@ def check_sizes(arch: str, n_qubits: int, n_actions: int, output: str) -> None:
 
 def build_circuit(arch: str = "paper", n_qubits: int = 5, n_actions: int = 4, output: str = "Q",
                   *, symbol_order: str = "circuit", reupload: bool = False,
-                  identity_blocks: bool = False, shared_qcnn: bool = True) -> Circuit:
-    """The hybrid model's circuit: encoding layers (inputs) then trainable layers (weights)."""
+                  identity_blocks: bool = False, shared_qcnn: bool = True,
+                  layers: int = 5) -> Circuit:
+    """The hybrid model's circuit: encoding layers (inputs) then trainable layers (weights);
+    `layers` counts the re-uploading circuit's layers (arch "reupload" only)."""
+    if arch == "reupload":
+        if reupload or identity_blocks or symbol_order != "circuit":
+            raise ValueError("arch='reupload' re-uploads by design; reupload, identity_blocks "
+                             "and symbol_order are options of the paper/released circuits")
+        return reuploading_circuit(n_qubits, layers, n_actions, output)
     check_sizes(arch, n_qubits, n_actions, output)
     if symbol_order not in SYMBOL_ORDERS:
         raise ValueError(f"unknown symbol_order {symbol_order!r}; valid: {SYMBOL_ORDERS}")
