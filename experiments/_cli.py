@@ -64,7 +64,8 @@ class Parser(argparse.ArgumentParser):
 def add_agent_flags(p: argparse.ArgumentParser, defaults) -> None:
     """Agent flags (learning rate and its decay, loss, batch, update and target periods),
     with `defaults` (a DDQNConfig) as defaults."""
-    p.add_argument("--lr", type=float, default=defaults.lr_start)
+    p.add_argument("--lr", type=float, nargs="+", default=[defaults.lr_start],
+                   help="learning rate; several values train side by side (vmapped)")
     p.add_argument("--lr-end", type=float,
                    help="decay the learning rate linearly from --lr to this over the run")
     p.add_argument("--loss", choices=CHOICES["loss"], default=defaults.loss)
@@ -105,9 +106,10 @@ def agent_from_args(defaults, args: argparse.Namespace, total_frames: int):
     """`defaults` with the flags of `add_agent_flags` applied (a run of `total_frames`)."""
     import dataclasses
 
-    agent = dataclasses.replace(defaults, lr_start=args.lr, train_freq=args.train_freq,
+    agent = dataclasses.replace(defaults, lr_start=args.lr[0], train_freq=args.train_freq,
                                 target_period=args.target_period, loss=args.loss,
-                                batch_size=args.batch_size)
+                                batch_size=args.batch_size,
+                                reward_scale=getattr(args, "reward_scale", [1.0])[0])
     if args.lr_end is not None:
         agent = dataclasses.replace(agent, lr_schedule="linear", lr_end=args.lr_end,
                                     lr_decay_frames=total_frames)

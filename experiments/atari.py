@@ -24,6 +24,12 @@ from experiments._cli import (
     positive,
     print_config,
 )
+from experiments._reupload import (
+    add_reupload_flags,
+    grid_options,
+    model_options,
+    positive_float,
+)
 from qrl.agents.config import DDQNConfig
 from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig, make_q_network
@@ -35,7 +41,8 @@ from qrl.train.seed_axis import SEED_AXES
 
 ATARI_OBS = (84, 84, 4)
 PROTOCOLS = {"paper": DDQNConfig.paper, "released": DDQNConfig.released,
-             "dopamine": DDQNConfig.dopamine}
+             "dopamine": DDQNConfig.dopamine, "freinberger": DDQNConfig.freinberger}
+NO_NOOP_PROTOCOLS = ("freinberger",)  # no no-op starts (SPEC 8)
 
 
 def buffer_size(text: str) -> int | str:
@@ -65,8 +72,15 @@ def parser() -> argparse.ArgumentParser:
                    help="vector: ale-py's C++ env (fastest); python: one emulator per game, "
                         "checkpointed, so --resume continues the games exactly")
     p.add_argument("--protocol", default="paper", choices=list(PROTOCOLS),
-                   help="agent hyper-parameters: the paper's, the released code's, or "
-                        "Dopamine's DQN (RMSProp 2.5e-4, Huber, linear epsilon)")
+                   help="agent hyper-parameters: the paper's, the released code's, "
+                        "Dopamine's DQN (RMSProp 2.5e-4, Huber, linear epsilon), or "
+                        "freinberger (SPEC 8's Pong protocol: MSE, Adam, replay 100k, batch "
+                        "64, no no-op starts)")
+    p.add_argument("--actions", default="all", choices=["all", "reduced"],
+                   help="reduced: the agent picks among NOOP, RIGHT, LEFT (Pong, SPEC 8)")
+    p.add_argument("--lr", type=positive_float, nargs="+",
+                   help="learning rate (default: the protocol's); several values train side "
+                        "by side, vmapped with the seeds (constant-rate protocols)")
     p.add_argument("--buffer", type=buffer_size, default="auto",
                    help="replay capacity (frames) per seed, or auto (default): the paper's "
                         "1,000,000 (at most the run's length) where it fits in memory, else "
@@ -82,6 +96,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--reupload", action="store_true", help="data re-uploading")
     p.add_argument("--identity-init", action="store_true", help="identity-block init")
     p.add_argument("--output-scaling", action="store_true", help="trainable <Z> scaling")
+    add_reupload_flags(p)
     p.add_argument("--eval-every", type=int, default=0, help="frames between evaluations")
     p.add_argument("--eval-episodes", type=positive, default=5)
     p.add_argument("--eval-max-steps", type=positive,
@@ -107,7 +122,16 @@ def model_config(args: argparse.Namespace) -> ModelConfig:
                        diff=args.diff, symbol_order=args.symbol_order, reupload=args.reupload,
                        identity_init=args.identity_init, output_scaling=args.output_scaling,
                        shots=args.shots, engine=args.engine,
-                       conv=args.conv)
+                       conv=args.conv, **model_options(args))
+
+
+def action_subset(args: argparse.Namespace) -> tuple[int, ...]:
+    """The minimal-set indices the agent uses: () for all, NOOP/RIGHT/LEFT for reduced."""
+    if args.actions == "all":
+        return ()
+    from qrl.envs.action_subset import ACTION_SETS, action_indices
+
+    return action_indices(args.game, ACTION_SETS[args.actions])
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
@@ -117,6 +141,9 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     from qrl.train.memory import auto_buffer, available_bytes
 
     agent = PROTOCOLS[args.protocol]()
+    if args.lr:
+        agent = dataclasses.replace(agent, lr_start=args.lr[0])
+    agent = dataclasses.replace(agent, reward_scale=args.reward_scale[0])
     steps = -(-args.frames // (agent.frame_skip * args.envs))
     if args.buffer == "auto":
         wanted = min(agent.buffer_size, max(1_000, steps * args.envs))
@@ -133,7 +160,8 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     config = RunConfig(
         env=EnvConfig(name=args.game, backend="atari", num_envs=args.envs, sticky=args.sticky,
                       atari_env=args.atari_env, episodic_life=args.episodic_life,
-                      serve=args.serve),
+                      serve=args.serve, actions=action_subset(args),
+                      noop_max=0 if args.protocol in NO_NOOP_PROTOCOLS else 30),
         model=model_config(args), agent=agent, seeds=args.seeds, seed=args.seed,
         total_frames=args.frames, chunk_steps=chunk,
         checkpoint_every_chunks=max(1, args.checkpoint_every // chunk),
@@ -141,6 +169,8 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
         eval_every_frames=args.eval_every, eval_episodes=args.eval_episodes,
         eval_max_steps=args.eval_max_steps or min(27_000, max(500, steps // 4)),
         tensorboard=not args.no_tensorboard, seed_axis=args.seed_axis, buffer_note=note,
+        **grid_options(argparse.Namespace(lr=args.lr or [agent.lr_start],
+                                          reward_scale=args.reward_scale)),
     )
     config.check()
     return config
@@ -154,12 +184,13 @@ def dry_run(args: argparse.Namespace) -> dict:
     from qrl.envs.atari import check_game, n_actions
 
     check_game(args.game)
-    actions = n_actions(args.game)
+    actions = len(action_subset(args)) or n_actions(args.game)
     net = make_q_network(model_config(args), ATARI_OBS, actions)
     shapes = jax.eval_shape(net.init, jax.random.PRNGKey(0), jnp.zeros((1, *ATARI_OBS),
                                                                        jnp.uint8))
     counts = net.param_counts(shapes)
-    return {"variant": args.variant, "arch": args.arch, "game": args.game,
+    layers = {"layers": args.layers} if args.arch == "reupload" else {}
+    return {"variant": args.variant, "arch": args.arch, **layers, "game": args.game,
             "qubits": net.circuit.n_qubits if net.circuit else 0, "actions": actions,
             "q_values": net.n_actions, **counts}
 

@@ -21,6 +21,7 @@ from experiments._cli import (
     positive,
     print_config,
 )
+from experiments._reupload import add_reupload_flags, grid_options, model_options
 from qrl.agents.config import DDQNConfig
 from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig
@@ -53,6 +54,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--env", default="jax", choices=["jax", "gymnasium"])
     p.add_argument("--diff", default="adjoint",
                    choices=DIFF_METHODS)
+    p.add_argument("--qubits", type=positive, help="override the variant's qubit count")
+    p.add_argument("--reupload", action="store_true", help="data re-uploading (--arch paper)")
+    p.add_argument("--output-scaling", action="store_true", help="trainable <Z> scaling")
+    add_reupload_flags(p)
     add_agent_flags(p, CARTPOLE_AGENT)
     add_shots_flag(p)
     add_engine_flag(p)
@@ -74,10 +79,12 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
                       num_envs=args.envs or (4 if args.env == "jax" else 1)),
         model=ModelConfig(variant=args.variant, arch=args.arch, diff=args.diff,
                           symbol_order=args.symbol_order, shots=args.shots,
-                          engine=args.engine),
+                          engine=args.engine, qubits=args.qubits, reupload=args.reupload,
+                          output_scaling=args.output_scaling, **model_options(args)),
         agent=agent, seeds=args.seeds, seed=args.seed, total_frames=args.steps,
         chunk_steps=args.chunk, eval_every_frames=args.eval_every, eval_episodes=10,
         eval_max_steps=500, checkpoint_every_chunks=10, tensorboard=not args.no_tensorboard,
+        **grid_options(args),
     )
     config.check()
     return config

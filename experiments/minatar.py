@@ -23,6 +23,7 @@ from experiments._cli import (
     positive,
     print_config,
 )
+from experiments._reupload import add_reupload_flags, grid_options, model_options
 from qrl.agents.config import DDQNConfig
 from qrl.envs.jax_envs import MINATAR_GAMES, minatar_id, n_actions
 from qrl.errors import ConfigError
@@ -64,6 +65,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--epsilon-steps", type=positive, default=MINATAR_AGENT.epsilon_duration,
                    help="env steps of the linear epsilon decay 1 -> 0.05 (default %(default)s)")
     p.add_argument("--output-scaling", action="store_true")
+    p.add_argument("--qubits", type=positive, help="override the variant's qubit count")
+    add_reupload_flags(p)
     add_shots_flag(p)
     add_engine_flag(p)
     add_conv_flag(p)
@@ -88,14 +91,15 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
         model=ModelConfig(variant=args.variant, arch=args.arch,
                           symbol_order=args.symbol_order,
                           output_scaling=args.output_scaling, shots=args.shots,
-                          engine=args.engine, conv=args.conv),
+                          engine=args.engine, conv=args.conv, qubits=args.qubits,
+                          **model_options(args)),
         agent=dataclasses.replace(agent_from_args(MINATAR_AGENT, args, args.steps),
                                   buffer_size=args.buffer_size,
                                   epsilon_duration=args.epsilon_steps),
         seeds=args.seeds,
         seed=args.seed, total_frames=args.steps, chunk_steps=args.chunk,
         eval_every_frames=args.eval_every, eval_episodes=10, eval_max_steps=1_000,
-        tensorboard=not args.no_tensorboard)
+        tensorboard=not args.no_tensorboard, **grid_options(args))
     config.check()
     return config
 

@@ -62,6 +62,7 @@ class DDQNConfig:
     optimizer: OptimizerKind = "adam"  # "rmsprop": centered, decay 0.95 (Dopamine's DQN)
     optimizer_eps: float | None = None  # Adam/RMSProp epsilon (None: optax's default)
     frame_skip: int = 4  # emulator frames per agent step
+    reward_scale: float = 1.0  # rewards multiplied by this before the TD target (SPEC 8)
 
     def __post_init__(self) -> None:
         """Reject unknown choices and out-of-range numbers with one clear line."""
@@ -80,6 +81,8 @@ class DDQNConfig:
             raise ConfigError(f"DDQNConfig.tau={self.tau}; it must be in (0, 1]")
         if self.learning_starts < 0:
             raise ConfigError(f"DDQNConfig.learning_starts={self.learning_starts}; use >= 0")
+        if not self.reward_scale > 0:
+            raise ConfigError(f"DDQNConfig.reward_scale={self.reward_scale}; it must be > 0")
         if self.max_grad_norm is not None and self.max_grad_norm <= 0:
             raise ConfigError(f"DDQNConfig.max_grad_norm={self.max_grad_norm}; use > 0 or None")
 
@@ -128,6 +131,34 @@ class DDQNConfig:
             epsilon_duration=250_000,
             target_update="hard",
             target_period=2_000,
+        )
+        values.update(overrides)
+        return cls(**values)
+
+    @classmethod
+    def freinberger(cls, **overrides) -> DDQNConfig:
+        """Freinberger et al.'s Pong protocol (SPEC 8): plain DQN target, MSE, gamma 0.99,
+        constant Adam (one rate for every layer here), replay 100k, batch 64, an update per
+        4 agent steps, 20k random agent steps first, target copied every 2,000 updates,
+        epsilon linear 1.0 -> 0.01 over 250k agent steps."""
+        values = dict(
+            target="dqn",
+            loss="mse",
+            gamma=0.99,
+            optimizer="adam",
+            lr_schedule="constant",
+            lr_start=1e-4,
+            lr_end=1e-4,
+            buffer_size=100_000,
+            batch_size=64,
+            train_freq=4,
+            learning_starts=20_000,
+            target_update="hard",
+            target_period=2_000,
+            epsilon_schedule="linear",
+            epsilon_start=1.0,
+            epsilon_end=0.01,
+            epsilon_duration=250_000,
         )
         values.update(overrides)
         return cls(**values)

@@ -104,11 +104,12 @@ class Agent:
 
 
 def make_agent(config: DDQNConfig, net: QNetwork, obs_shape: tuple[int, ...],
-               num_envs: int, obs_dtype: Any = jnp.float32) -> Agent:
-    """The Double DQN agent of `net` for `num_envs` envs with observations `obs_shape`."""
+               num_envs: int, obs_dtype: Any = jnp.float32, traced: bool = False) -> Agent:
+    """The Double DQN agent of `net` for `num_envs` envs with observations `obs_shape`;
+    `traced`: learning rate and reward scale live in the optimizer state (a grid axis)."""
     cfg, E, obs_shape = config, int(num_envs), tuple(obs_shape)
     buffer = make_buffer(cfg.buffer_size, cfg.batch_size, E, obs_shape, obs_dtype)
-    optimizer = make_optimizer(cfg, cfg.frames_per_update())
+    optimizer = make_optimizer(cfg, cfg.frames_per_update(), traced)
     update = make_update(net.apply, optimizer, cfg)
     n_valid = net.n_actions
     shots = getattr(net, "shots", None)  # N-shot readouts: every forward takes a key

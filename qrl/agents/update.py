@@ -39,12 +39,14 @@ def make_lr_schedule(config: DDQNConfig, frames_per_update: int | None = None) -
 
 
 def make_optimizer(
-    config: DDQNConfig, frames_per_update: int | None = None
+    config: DDQNConfig, frames_per_update: int | None = None, traced: bool = False
 ) -> optax.GradientTransformation:
     """Adam (or centered RMSProp) on the config's lr schedule (frames_per_update defaults to
     train_freq * frame_skip).
 
-    The current learning rate is kept in `opt_state.hyperparams["learning_rate"]`.
+    The current learning rate is kept in `opt_state.hyperparams["learning_rate"]`. `traced`
+    (a hyper-parameter grid, qrl/train/hyper_axis.py): the state also holds "reward_scale",
+    and a constant learning rate is a state value, so each seed of the axis has its own.
     """
 
     def build(learning_rate: float) -> optax.GradientTransformation:
@@ -58,6 +60,15 @@ def make_optimizer(
         return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), opt)
 
     schedule = make_lr_schedule(config, frames_per_update)
+    if traced:  # (inject_hyperparams makes every argument of `build` a state value)
+        def build_traced(learning_rate: float,
+                         reward_scale: float) -> optax.GradientTransformation:
+            del reward_scale  # only carried in the state, read by `make_update`
+            return build(learning_rate)
+
+        lr = config.lr_start if config.lr_schedule == "constant" else schedule
+        return optax.inject_hyperparams(build_traced)(learning_rate=lr,
+                                                      reward_scale=config.reward_scale)
     return optax.inject_hyperparams(build)(learning_rate=schedule)
 
 
@@ -111,13 +122,20 @@ def make_update(
         """q_apply, given a key only with shots (each forward its own N-shot draw)."""
         return q_apply(params, obs) if key is None else q_apply(params, obs, key)
 
-    def td_targets(params: Any, target_params: Any, batch: Transition, keys=(None,) * 3):
-        """Bootstrapped targets, computed outside the gradient (plain forwards only)."""
+    def td_targets(params: Any, target_params: Any, batch: Transition, keys=(None,) * 3,
+                   scale: jax.Array | None = None):
+        """Bootstrapped targets, computed outside the gradient (plain forwards only), on
+        rewards times `scale` (a traced reward scale) or config.reward_scale."""
+        reward = batch.reward
+        if scale is not None:
+            reward = reward * scale
+        elif config.reward_scale != 1.0:
+            reward = reward * config.reward_scale
         q_next_target = forward(target_params, batch.next_obs, keys[1])
         if config.target == "double":
             q_next_online = forward(params, batch.next_obs, keys[2])
-            return double(q_next_online, q_next_target, batch.reward, batch.terminated)
-        return plain(q_next_target, batch.reward, batch.terminated)
+            return double(q_next_online, q_next_target, reward, batch.terminated)
+        return plain(q_next_target, reward, batch.terminated)
 
     def loss_fn(params: Any, targets: jax.Array, batch: Transition, key=None):
         q = forward(params, batch.obs, key)
@@ -130,8 +148,9 @@ def make_update(
                key: jax.Array | None = None) -> tuple[TrainState, dict[str, jax.Array]]:
         """`key` only for networks with shots (fresh draws for each forward and gradient)."""
         keys = (None,) * 3 if key is None else tuple(jax.random.split(key, 3))
+        hyper = getattr(state.opt_state, "hyperparams", {})
         targets = jax.lax.stop_gradient(td_targets(state.params, state.target_params, batch,
-                                                   keys))
+                                                   keys, hyper.get("reward_scale")))
         grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
         (loss, (q_mean, target_mean)), grads = grad_fn(state.params, targets, batch, keys[0])
         updates, opt_state = optimizer.update(grads, state.opt_state, state.params)

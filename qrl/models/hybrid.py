@@ -11,13 +11,19 @@ import numpy as np
 
 from qrl.quantum.circuit import Circuit
 
+NEAR_IDENTITY_STD = 0.01 * np.pi  # SPEC 8: circuit weights N(0, (0.01 pi)^2)
 
-def circuit_weight_init(circuit: Circuit, identity: bool = False) -> Callable:
-    """uniform(0, 2pi) weights (the released code); identity blocks tie and zero some."""
+
+def circuit_weight_init(circuit: Circuit, identity: bool = False,
+                        near_identity: bool = False) -> Callable:
+    """uniform(0, 2pi) weights (the released code); identity blocks tie and zero some;
+    `near_identity`: N(0, (0.01 pi)^2) instead (SPEC 8)."""
     ties = np.asarray(circuit.ties, dtype=np.int32).reshape(-1, 2)
     zeros = np.asarray(circuit.zero_weights, dtype=np.int32)
 
     def init(key: jax.Array, shape: tuple[int, ...], dtype=jnp.float32) -> jax.Array:
+        if near_identity:
+            return NEAR_IDENTITY_STD * jax.random.normal(key, shape, dtype)
         w = jax.random.uniform(key, shape, dtype, 0.0, 2 * jnp.pi)
         if identity:
             w = w.at[ties[:, 0]].set(w[ties[:, 1]]).at[zeros].set(0.0)
@@ -38,13 +44,19 @@ class HybridQNetwork(nn.Module):
     identity_init: bool = False
     output_scaling: bool = False
     shots: bool = False  # circuit_fn takes a key (qrl.quantum.shots): the "shots" rng stream
+    near_identity_init: bool = False  # circuit weights N(0, (0.01 pi)^2) (SPEC 8)
+    input_scaling: bool = False  # a trainable scale per encoding angle, initialised 1
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         lead = obs.shape[:obs.ndim - self.obs_ndim]
         angles = self.encoder(obs).reshape(-1, self.circuit.n_inputs)
+        if self.input_scaling:
+            angles = angles * self.param("input_scale", nn.initializers.ones,
+                                         (self.circuit.n_inputs,))
         weights = self.param("circuit_weights",
-                             circuit_weight_init(self.circuit, self.identity_init),
+                             circuit_weight_init(self.circuit, self.identity_init,
+                                                 self.near_identity_init),
                              (self.circuit.n_weights,))
         if self.shots:
             z = self.circuit_fn(angles, weights, self.make_rng("shots"))

@@ -15,6 +15,7 @@ from qrl.models.classical import make_classical, param_count
 from qrl.models.encoders import make_encoder
 from qrl.models.hybrid import HybridQNetwork
 from qrl.models.patch_conv import CONV_IMPLS
+from qrl.models.reupload_encoder import ENCODER_ACTIVATIONS, make_reupload_encoder
 from qrl.models.variants import Variant, parse_variant
 from qrl.quantum import build_circuit, compile_circuit
 from qrl.quantum.circuit import Circuit
@@ -27,7 +28,7 @@ class ModelConfig:
     """Everything that defines a Q-network (part of a run's config)."""
 
     variant: str = "D5Q"
-    arch: str = "paper"               # "paper" | "released" (SPEC section 3)
+    arch: str = "paper"               # "paper" | "released" (SPEC 3) | "reupload" (SPEC 8)
     qubits: int | None = None         # overrides the variant name's qubit count
     diff: str = "adjoint"             # "adjoint" | "parameter_shift" | "backprop"
     symbol_order: str = "circuit"     # "circuit" | "tfq_sorted" (released only)
@@ -39,6 +40,17 @@ class ModelConfig:
     shots: int | None = None          # N-shot readouts and shift-rule gradients (None: exact)
     engine: str = "auto"              # circuit simulator (quantum/engines.py METHODS)
     conv: str = "xla"                 # conv layers: xla (nn.Conv) | patches (patch_conv.py)
+    layers: int = 5                   # re-uploading layers L (arch "reupload")
+    init: str = "auto"                # circuit weights: uniform | near-identity | auto (by arch)
+    encoder_activation: str = "linear"  # the encoder's last activation (arch "reupload")
+    input_scaling: bool = False       # a trainable scale per encoding angle, initialised 1
+
+    def circuit_init(self) -> str:
+        """"uniform" (0, 2pi) or "near-identity" N(0, (0.01 pi)^2): auto is near-identity
+        for arch "reupload" (SPEC 8), uniform for the paper's circuits."""
+        if self.init == "auto":
+            return "near-identity" if self.arch == "reupload" else "uniform"
+        return self.init
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,10 +86,29 @@ class QNetwork:
             head = param_count(tree[dense[-1]]) if dense else 0
             return {"encoder_params": total - head, "circuit_params": 0,
                     "head_params": head, "total_params": total}
-        circuit = param_count(tree["circuit_weights"]) + param_count(tree.get("output_scale", {}))
+        circuit = (param_count(tree["circuit_weights"]) + param_count(tree.get("output_scale", {}))
+                   + param_count(tree.get("input_scale", {})))
         head = param_count(tree.get("head", {}))
         return {"encoder_params": param_count(tree["encoder"]), "circuit_params": circuit,
                 "head_params": head, "total_params": total}
+
+
+CIRCUIT_INITS = ("auto", "uniform", "near-identity")
+
+
+def check_reupload_options(config: ModelConfig) -> None:
+    """One-line ConfigErrors for the re-uploading hybrid's options (SPEC 8)."""
+    if config.init not in CIRCUIT_INITS:
+        raise ConfigError(f"unknown --init {config.init!r}; valid: {', '.join(CIRCUIT_INITS)}")
+    if config.encoder_activation not in ENCODER_ACTIVATIONS:
+        raise ConfigError(f"unknown --encoder-activation {config.encoder_activation!r}; "
+                          f"valid: {', '.join(ENCODER_ACTIVATIONS)}")
+    if config.arch != "reupload" and (config.encoder_activation != "linear"
+                                      or config.layers != 5):
+        raise ConfigError("--layers and --encoder-activation are options of --arch reupload")
+    if config.circuit_init() == "near-identity" and config.identity_init:
+        raise ConfigError("--init near-identity and --identity-init are two initialisations; "
+                          "pick one")
 
 
 def make_q_network(config: ModelConfig, obs_shape: Sequence[int], n_actions: int) -> QNetwork:
@@ -97,9 +128,16 @@ def make_q_network(config: ModelConfig, obs_shape: Sequence[int], n_actions: int
                          f"{variant.name} has a Dense head already")
     qubits = config.qubits or variant.qubits
     circuit_output = "D" if variant.output == "D" else "Q"
-    circuit = build_circuit(config.arch, qubits, n_actions, circuit_output,
-                            symbol_order=config.symbol_order, reupload=config.reupload,
-                            identity_blocks=config.identity_init, shared_qcnn=config.shared_qcnn)
+    check_reupload_options(config)
+    try:
+        circuit = build_circuit(config.arch, qubits, n_actions, circuit_output,
+                                symbol_order=config.symbol_order, reupload=config.reupload,
+                                identity_blocks=config.identity_init,
+                                shared_qcnn=config.shared_qcnn, layers=config.layers)
+    except ValueError as err:
+        if config.arch != "reupload":
+            raise
+        raise ConfigError(str(err)) from None
     dtype = {"complex64": jnp.complex64, "complex128": jnp.complex128}.get(config.precision)
     if dtype is None:
         raise ConfigError(f"unknown precision {config.precision!r}; valid: complex64, complex128")
@@ -112,9 +150,14 @@ def make_q_network(config: ModelConfig, obs_shape: Sequence[int], n_actions: int
                   if shots is None
                   else shot_readouts(circuit, shots, dtype))
     kind = "vector" if len(obs_shape) == 1 else variant.encoder
-    encoder = make_encoder(kind, config.arch, obs_shape, circuit.n_inputs, config.conv)
+    if config.arch == "reupload":
+        encoder = make_reupload_encoder(kind, obs_shape, circuit.n_inputs,
+                                        config.encoder_activation, config.conv)
+    else:
+        encoder = make_encoder(kind, config.arch, obs_shape, circuit.n_inputs, config.conv)
     q_values = n_actions if variant.output == "D" else circuit.n_readouts
     module = HybridQNetwork(encoder, circuit, circuit_fn, q_values, len(obs_shape),
                             variant.output, config.identity_init, config.output_scaling,
-                            shots is not None)
+                            shots is not None, config.circuit_init() == "near-identity",
+                            config.input_scaling)
     return QNetwork(module, variant, q_values, n_actions, circuit, shots)

@@ -29,14 +29,14 @@ class RunBook:
         self.out = Path(out)
         self.meta = dict(meta or {})
         offsets = self.meta.get("offsets")
-        self.logger = RunLogger(self.out, config.seeds, config.tensorboard, offsets)
+        self.logger = RunLogger(self.out, config.pairs, config.tensorboard, offsets)
         self.checkpoints = Checkpoints(self.out / "checkpoints")
         self.timer = SaveTimer(config.checkpoint_minutes)
-        self.returns = [deque(maxlen=SOLVED_WINDOW) for _ in range(config.seeds)]
+        self.returns = [deque(maxlen=SOLVED_WINDOW) for _ in range(config.pairs)]
         self.solved_at: list[int | None] = list(self.meta.get("solved_at",
-                                                              [None] * config.seeds))
-        self.episodes = list(self.meta.get("episodes", [0] * config.seeds))
-        self.evals: list[list[float]] = [[] for _ in range(config.seeds)]
+                                                              [None] * config.pairs))
+        self.episodes = list(self.meta.get("episodes", [0] * config.pairs))
+        self.evals: list[list[float]] = [[] for _ in range(config.pairs)]
         if offsets is not None:
             self._reload_returns()
         self.frames = int(self.meta.get("frames", 0))
@@ -48,7 +48,7 @@ class RunBook:
                             f"{config.variant} {config.env.name}")
 
     def _reload_returns(self) -> None:
-        for k in range(self.config.seeds):
+        for k in range(self.config.pairs):
             path = self.out / "metrics" / f"seed{k}.jsonl"
             for line in path.read_text().splitlines():
                 rec = json.loads(line)
@@ -73,7 +73,7 @@ class RunBook:
 
     def evaluation(self, frames: int, returns: np.ndarray) -> None:
         """Log one evaluation per seed (mean return over its episodes)."""
-        for k in range(self.config.seeds):
+        for k in range(self.config.pairs):
             value = float(np.mean(returns[k]))
             self.evals[k].append(value)
             self.logger.log(k, {"kind": "eval", "frames": frames, "episode_return": value,
@@ -136,6 +136,8 @@ class RunBook:
             "mean_last100_return": [float(np.mean(r)) if r else None for r in self.returns],
             "episodes": self.episodes,
         }
+        if self.config.pairs != self.config.seeds:  # a hyper-parameter grid: lists per pair
+            results["pairs"] = self.config.pairs
         if self.config.env.name.lower().startswith("cartpole"):
             results["solved_at_frames"] = self.solved_at
             results["seeds_solved"] = sum(s is not None for s in self.solved_at)

@@ -30,6 +30,8 @@ class EnvConfig:
     atari_env: str = "vector"     # "vector" (ale-py's C++ env) | "python" (resumes games exactly)
     episodic_life: bool = False   # Atari: a lost life is terminal for the TD target (Nature DQN)
     serve: bool = False           # Atari: FIRE right after a lost life (baselines' FireReset)
+    actions: tuple[int, ...] = ()  # Atari: the minimal-set actions the agent uses (): all
+    noop_max: int = 30            # Atari: up to this many no-op actions at a game's start
 
 
 @dataclass(frozen=True)
@@ -52,6 +54,15 @@ class RunConfig:
     tensorboard: bool = True
     seed_axis: str = "auto"       # auto | vmap | map | unroll: host-loop updates (seed_axis.py)
     buffer_note: str = ""         # how the replay size was chosen (Atari: --buffer auto's line)
+    grid_lr: tuple[float, ...] = ()  # learning rates trained side by side (hyper_axis.py)
+    grid_reward_scale: tuple[float, ...] = ()  # reward scales trained side by side
+
+    @property
+    def pairs(self) -> int:
+        """Length of the vmapped axis: (value, seed) pairs of a grid, else the seeds."""
+        from qrl.train.hyper_axis import pair_count
+
+        return pair_count(self)
 
     @property
     def variant(self) -> str:
@@ -60,13 +71,24 @@ class RunConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["variant"] = self.model.variant
+        if self.grid_lr or self.grid_reward_scale:
+            from qrl.train.hyper_axis import grid_rows
+
+            d["grid"] = grid_rows(self)  # pair k -> its lr, reward scale and seed index
+        else:
+            del d["grid_lr"], d["grid_reward_scale"]  # a run without a grid: as before
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RunConfig:
         d = dict(d)
         d.pop("variant", None)
-        return cls(env=EnvConfig(**d.pop("env")), model=ModelConfig(**d.pop("model")),
+        d.pop("grid", None)
+        for name in ("grid_lr", "grid_reward_scale"):
+            d[name] = tuple(d.get(name, ()))
+        env = dict(d.pop("env"))
+        env["actions"] = tuple(env.get("actions", ()))
+        return cls(env=EnvConfig(**env), model=ModelConfig(**d.pop("model")),
                    agent=DDQNConfig(**d.pop("agent")), **d)
 
     def save(self, out: Path) -> None:
@@ -99,6 +121,13 @@ class RunConfig:
         if self.seed_axis not in SEED_AXES:
             raise ConfigError(f"unknown --seed-axis {self.seed_axis!r}; valid: "
                              f"{', '.join(SEED_AXES)}")
+        if self.grid_lr and self.agent.lr_schedule != "constant":
+            raise ConfigError("several --lr values train with constant learning rates; "
+                              "drop --lr-end (or give one --lr)")
+        if any(not v > 0 for v in self.grid_lr + self.grid_reward_scale):
+            raise ConfigError("--lr and --reward-scale values must be > 0")
+        if self.env.actions and self.env.serve:
+            raise ConfigError("--serve presses FIRE; it cannot be used with --actions reduced")
         if self.env.num_envs < 1:
             raise ConfigError(f"--envs must be at least 1, got {self.env.num_envs}")
         if self.chunk_steps < 1 or self.checkpoint_every_chunks < 1:

@@ -22,7 +22,8 @@ from qrl.models.qnetwork import make_q_network
 from qrl.train.bookkeeping import diverged_seeds
 from qrl.train.config import RunConfig
 from qrl.train.driver import Advance, Episode, drive
-from qrl.train.jax_loop import seed_keys
+from qrl.train.hyper_axis import has_grid
+from qrl.train.jax_loop import init_pairs
 from qrl.train.memory import available_bytes, check_fits
 from qrl.train.seed_axis import over_seeds, resolve_seed_axis
 from qrl.train.sharding import shard_seeds
@@ -46,11 +47,18 @@ def make_env(config: RunConfig, copies: int, seed: int) -> HostEnv:
         kwargs = {}
         if config.env.max_episode_steps:
             kwargs["max_episode_frames"] = config.env.max_episode_steps * config.agent.frame_skip
+        if config.env.noop_max != 30:
+            kwargs["noop_max"] = config.env.noop_max
         build = AtariPyEnv if config.env.atari_env == "python" else make_atari
-        return build(config.env.name, copies, seed=seed, sticky=config.env.sticky,
-                     clip_reward=config.env.clip_reward, frame_skip=config.agent.frame_skip,
-                     episodic_life=config.env.episodic_life, serve=config.env.serve,
-                     **kwargs)
+        env = build(config.env.name, copies, seed=seed, sticky=config.env.sticky,
+                    clip_reward=config.env.clip_reward, frame_skip=config.agent.frame_skip,
+                    episodic_life=config.env.episodic_life, serve=config.env.serve,
+                    **kwargs)
+        if config.env.actions:
+            from qrl.envs.action_subset import ActionSubset
+
+            return ActionSubset(env, config.env.actions)
+        return env
     from qrl.envs.gymnasium_cartpole import make_cartpole
 
     return make_cartpole(copies, seed=seed, max_episode_steps=config.env.max_episode_steps or 500)
@@ -65,12 +73,13 @@ class HostStepper:
     """`advance` and `evaluate` of a host-env run (see `driver.Stepper`)."""
 
     def __init__(self, config: RunConfig) -> None:
-        self.config, S, E = config, config.seeds, config.env.num_envs
+        self.config, S, E = config, config.pairs, config.env.num_envs
         self.env = make_env(config, S * E, config.seed)
         shape = tuple(self.env.observation_shape)
         dtype = jnp.uint8 if config.env.backend == "atari" else jnp.float32
         net = make_q_network(config.model, shape, self.env.n_actions)
-        self.agent = agent = make_agent(config.agent, net, shape, E, dtype)
+        self.agent = agent = make_agent(config.agent, net, shape, E, dtype,
+                                        traced=has_grid(config))
         if agent.buffer.kind == "frames":
             try:
                 check_fits(config.agent.buffer_size, S, E, available_bytes())
@@ -108,14 +117,14 @@ class HostStepper:
         self._cut = jax.jit(jax.vmap(lambda s: s.replace(buffer=agent.buffer.cut(s.buffer))),
                             donate_argnums=0)  # in place: no second copy of the buffer
         self._epsilon = jax.jit(jax.vmap(agent.epsilon, in_axes=(None, 0)))
-        self.state = shard_seeds(jax.jit(jax.vmap(agent.init))(seed_keys(config)), S)
+        self.state = shard_seeds(init_pairs(agent.init, config, nested=False), S)
         self.obs = self.env.reset()
         self.first = np.ones(S * E, bool)
         self.episodes = np.zeros(S, np.int32)
         self.serve = config.env.serve
 
     def advance(self, step: int, n: int) -> Advance:
-        S, E, cfg = self.config.seeds, self.config.env.num_envs, self.config.agent
+        S, E, cfg = self.config.pairs, self.config.env.num_envs, self.config.agent
         found = Advance()
         for t in range(step + 1, step + n + 1):
             eps = self._epsilon(jnp.int32((t - 1) * E), jnp.asarray(self.episodes))
@@ -147,7 +156,7 @@ class HostStepper:
 
     def _log(self, found: Advance, t: int, done: np.ndarray, info: dict,
              eps: np.ndarray) -> None:
-        S = self.config.seeds
+        S = self.config.pairs
         stats = jax.device_get(self.state.stats)
         rets = split_seeds(info["episode_return"], S)
         lens = split_seeds(info["episode_length"], S)
@@ -163,7 +172,7 @@ class HostStepper:
     def evaluate(self, seed: int) -> np.ndarray:
         """[S, episodes] returns (raw scores; an unfinished episode counts what it scored)
         of greedy episodes on fresh envs; the training envs and buffers are untouched."""
-        S, episodes = self.config.seeds, self.config.eval_episodes
+        S, episodes = self.config.pairs, self.config.eval_episodes
         env = make_env(self.config, S * episodes, seed)
         try:
             obs = env.reset()
@@ -192,7 +201,7 @@ class HostStepper:
                 "agent_episodes": self.episodes.tolist()}
 
     def restore(self, state: Any, meta: dict[str, Any]) -> None:
-        self.state = shard_seeds(state, self.config.seeds)
+        self.state = shard_seeds(state, self.config.pairs)
         step = int(meta.get("step", 0))
         self.episodes = np.asarray(meta.get("agent_episodes", meta.get("episodes",
                                                                        self.episodes)), np.int32)
@@ -212,7 +221,7 @@ class HostStepper:
         """(shape of an earlier checkpoint layout, its conversion): Atari runs started
         before issue 14 resume (their learning statistics start from zero)."""
         s = self.state
-        zeros = jax.vmap(lambda _: LearnStats.zeros())(jnp.arange(self.config.seeds))
+        zeros = jax.vmap(lambda _: LearnStats.zeros())(jnp.arange(self.config.pairs))
         return LegacyHostState(s.train, s.buffer, s.key), lambda old: AgentState(
             old.train, old.buffer, old.key, zeros)
 

@@ -18,6 +18,7 @@ from qrl.models.qnetwork import make_q_network
 from qrl.train.bookkeeping import diverged_seeds
 from qrl.train.config import RunConfig
 from qrl.train.driver import Advance, Episode, drive
+from qrl.train.hyper_axis import has_grid, pair_hypers, pair_seeds, set_hypers
 from qrl.train.sharding import shard_seeds
 
 
@@ -33,9 +34,31 @@ class SeedState:
 
 
 def seed_keys(config: RunConfig) -> jax.Array:
-    """One independent key per seed."""
+    """One independent key per seed (per pair of a grid: its seed's key, hyper_axis.py)."""
     base = jax.random.PRNGKey(config.seed)
-    return jax.vmap(lambda k: jax.random.fold_in(base, k))(jnp.arange(config.seeds))
+    return jax.vmap(lambda k: jax.random.fold_in(base, k))(jnp.asarray(pair_seeds(config)))
+
+
+def eval_keys(config: RunConfig, seed: int) -> jax.Array:
+    """Each pair's evaluation key: its seed's key of a run without a grid."""
+    keys = jax.random.split(jax.random.PRNGKey(seed), config.seeds)
+    return keys if not has_grid(config) else keys[pair_seeds(config)]
+
+
+def init_pairs(init: Any, config: RunConfig, nested: bool = True) -> Any:
+    """`init(key)` over the run's pairs; with a grid each pair gets its lr and reward scale
+    (`nested`: the state holds its AgentState as `.agent`; else it is one)."""
+    if not has_grid(config):
+        return jax.jit(jax.vmap(init))(seed_keys(config))
+    constant_lr = config.agent.lr_schedule == "constant"
+
+    def one(key: jax.Array, lr: jax.Array, scale: jax.Array) -> Any:
+        state = init(key)
+        agent = state.agent if nested else state
+        agent = agent.replace(train=set_hypers(agent.train, lr, scale, constant_lr))
+        return state.replace(agent=agent) if nested else agent
+
+    return jax.jit(jax.vmap(one))(seed_keys(config), *pair_hypers(config))
 
 
 class JaxStepper:
@@ -45,7 +68,8 @@ class JaxStepper:
         self.config, E = config, config.env.num_envs
         env, env_params = make_jax_env(config.env.name, config.env.max_episode_steps)
         net = make_q_network(config.model, env.observation_shape, env.n_actions)
-        self.agent = agent = make_agent(config.agent, net, env.observation_shape, E)
+        self.agent = agent = make_agent(config.agent, net, env.observation_shape, E,
+                                        traced=has_grid(config))
         env_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
         env_reset = jax.vmap(env.reset, in_axes=(0, None))
 
@@ -103,7 +127,7 @@ class JaxStepper:
 
         self._chunk = jax.jit(jax.vmap(chunk, in_axes=(0, None, None)))
         self._evaluate = jax.jit(jax.vmap(evaluate))
-        self.state = shard_seeds(jax.jit(jax.vmap(init))(seed_keys(config)), config.seeds)
+        self.state = shard_seeds(init_pairs(init, config), config.pairs)
 
     def advance(self, step: int, n: int) -> Advance:
         state, outs = self._chunk(self.state, jnp.int32(step), jnp.int32(n))
@@ -113,14 +137,14 @@ class JaxStepper:
         return Advance(_episodes(outs, step, n), bad)
 
     def evaluate(self, seed: int) -> np.ndarray:
-        keys = jax.random.split(jax.random.PRNGKey(seed), self.config.seeds)
-        return np.asarray(self._evaluate(self.state.agent.train.params, keys))
+        return np.asarray(self._evaluate(self.state.agent.train.params,
+                                         eval_keys(self.config, seed)))
 
     def save_meta(self) -> dict[str, Any]:
         return {}
 
     def restore(self, state: Any, meta: dict[str, Any]) -> None:
-        self.state = shard_seeds(state, self.config.seeds)
+        self.state = shard_seeds(state, self.config.pairs)
 
 
 def _episodes(outs: dict, step: int, n: int) -> list[Episode]:

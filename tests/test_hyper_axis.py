@@ -1,0 +1,107 @@
+"""Hyper-parameters as a vmapped axis (qrl/train/hyper_axis.py): a grid of (value, seed)
+pairs in one process trains as independent runs of each value with the same seeds."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from qrl.agents.config import DDQNConfig
+from qrl.errors import ConfigError
+from qrl.models.qnetwork import ModelConfig
+from qrl.train.config import EnvConfig, RunConfig
+from qrl.train.hyper_axis import grid_rows
+from qrl.train.runner import run
+
+AGENT = DDQNConfig(buffer_size=2_000, train_freq=1, learning_starts=100, target_period=50,
+                   epsilon_schedule="linear", epsilon_duration=500, frame_skip=1,
+                   lr_schedule="constant", batch_size=16)
+
+
+def config(**kw):
+    base = dict(env=EnvConfig("CartPole-v1", "jax"), model=ModelConfig(variant="mlp"),
+                agent=AGENT, seeds=2, total_frames=600, chunk_steps=100,
+                eval_every_frames=300, eval_episodes=2, eval_max_steps=50,
+                checkpoint_every_chunks=3, tensorboard=False)
+    return RunConfig(**(base | kw))
+
+
+def records(out, k):
+    rows = []
+    for line in (out / "metrics" / f"seed{k}.jsonl").read_text().splitlines():
+        rec = json.loads(line)
+        rec.pop("fps", None)  # wall time
+        rows.append(rec)
+    return rows
+
+
+def assert_same_records(a, b, rtol=1e-3):
+    """Episodes, frames and returns equal; losses, Q and lr equal up to float rounding.
+
+    Where they part: XLA's batched matmuls over 8 pairs and over 2 seeds round differently,
+    ~3e-5 relative in the TD loss by frame 757 of a 1,200-frame run of this config, and by
+    frame ~920 one greedy action flipped and that pair's episodes went their own way. So the
+    runs here are 600 frames (500 updates), where every record agrees."""
+    assert len(a) == len(b) and a
+    for ra, rb in zip(a, b, strict=True):
+        assert ra.keys() == rb.keys()
+        for key in ra:
+            if isinstance(ra[key], float) and key != "episode_return":
+                assert np.isclose(ra[key], rb[key], rtol=rtol, atol=1e-6), (key, ra, rb)
+            else:
+                assert ra[key] == rb[key], (key, ra, rb)
+
+
+def test_grid_rows_order_and_config_json(tmp_path):
+    c = config(grid_lr=(1e-3, 1e-4), grid_reward_scale=(1.0, 10.0), seeds=2)
+    assert c.pairs == 8
+    rows = grid_rows(c)
+    assert [(r["lr"], r["reward_scale"], r["seed"]) for r in rows[:5]] == [
+        (1e-3, 1.0, 0), (1e-3, 1.0, 1), (1e-3, 10.0, 0), (1e-3, 10.0, 1), (1e-4, 1.0, 0)]
+    c.save(tmp_path)
+    saved = json.loads((tmp_path / "config.json").read_text())
+    assert saved["grid"][7] == {"pair": 7, "lr": 1e-4, "reward_scale": 10.0, "seed": 1}
+    assert RunConfig.load(tmp_path) == c
+    plain = config()
+    plain.save(tmp_path / "plain")
+    assert "grid" not in json.loads((tmp_path / "plain" / "config.json").read_text())
+    with pytest.raises(ConfigError, match="constant"):
+        config(grid_lr=(1e-3, 1e-4), agent=dataclasses.replace(AGENT, lr_schedule="linear"),
+               ).check()
+
+
+def test_lr_grid_equals_an_independent_run(tmp_path):
+    grid = config(grid_lr=(3e-3, 3e-4))
+    run(grid, tmp_path / "grid")
+    alone = config(agent=dataclasses.replace(AGENT, lr_start=3e-4))
+    run(alone, tmp_path / "alone")
+    for seed in range(2):  # pairs 2, 3 are lr 3e-4 with seeds 0, 1
+        assert_same_records(records(tmp_path / "grid", 2 + seed), records(tmp_path / "alone",
+                                                                           seed))
+    assert records(tmp_path / "grid", 0) != records(tmp_path / "grid", 2)
+    results = json.loads((tmp_path / "grid" / "results.json").read_text())
+    assert results["seeds"] == 2 and results["pairs"] == 4
+    assert len(results["final_eval_return"]) == 4
+
+
+@pytest.mark.slow  # five short trainings, ~1.5 min
+def test_lr_and_reward_scale_grid_equals_independent_runs(tmp_path):
+    lrs, scales = (3e-3, 3e-4), (1.0, 10.0)
+    grid = config(grid_lr=lrs, grid_reward_scale=scales)
+    run(grid, tmp_path / "grid")
+    k = 0
+    for lr in lrs:
+        for rs in scales:
+            alone = config(agent=dataclasses.replace(AGENT, lr_start=lr, reward_scale=rs))
+            out = tmp_path / f"lr{lr}-rs{rs}"
+            run(alone, out)
+            for seed in range(grid.seeds):
+                got = records(tmp_path / "grid", k)
+                assert_same_records(got, records(out, seed))
+                lr_logged = [r["lr"] for r in got if r.get("lr") is not None]
+                assert lr_logged and np.allclose(lr_logged, lr)
+                k += 1
+    # the values matter: the pairs of different values did not learn alike
+    assert records(tmp_path / "grid", 0) != records(tmp_path / "grid", 2)
+    assert records(tmp_path / "grid", 0) != records(tmp_path / "grid", 4)
