@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 RESULT = "gpu_check.json"
-FULL_VARIANTS = ("D5Q", "D10Q", "D15Q", "C15Q", "classical", "nature")
+FULL_VARIANTS = ("D5Q", "D10Q", "D15Q", "C15Q", "classical", "nature", "pong-reupload")
 QUICK_VARIANTS = ("D5Q",)
 RESERVE_S = 15.0  # kept back from the budget for the last process's start and the estimate
 MIN_BOX_S = 10.0  # a section with less time than this left is skipped
@@ -51,8 +51,11 @@ def plan(quick: bool) -> list[Step]:
         boxes = {"device": 30, "cirq": 40, "gradients": 40, "simulator": 40}
         train = [Step("train", v, 60) for v in QUICK_VARIANTS]
     else:
-        boxes = {"device": 20, "cirq": 45, "gradients": 60, "simulator": 80}
-        train = [Step("train", v, b) for v, b in zip(FULL_VARIANTS, (30, 35, 50, 55, 35, 35),
+        # 445 s in all (the budget 470 s less the 15 s reserve, 10 s to spare); the Pong
+        # entry's 30 s came from cirq (-5), gradients (-10) and simulator (-15)
+        boxes = {"device": 20, "cirq": 40, "gradients": 50, "simulator": 65}
+        train = [Step("train", v, b) for v, b in zip(FULL_VARIANTS,
+                                                      (30, 35, 50, 55, 35, 35, 30),
                                                       strict=True)]
     return [Step(s, None, b) for s, b in boxes.items()] + train
 

@@ -26,6 +26,11 @@ ENGINES = ("pairs", "blocks", "default")  # "default": compile_circuit's own cho
 CIRQ_TOLERANCE = 1e-4
 CIRQ_SAMPLES = 1  # Cirq takes seconds per 15-qubit sample of the paper circuit
 TRAIN_GAME = "breakout"
+PONG_KEY = "pong-reupload"  # SPEC 8's Pong run, timed as one more training entry
+PONG_VARIANT = "C5D"
+PONG_FLAGS = ("--game", "pong", "--arch", "reupload", "--layers", "5", "--actions", "reduced",
+              "--reward-scale", "10")
+PONG_FRAMES = 40_000_000  # 10M agent steps
 
 
 @dataclass(frozen=True)
@@ -250,16 +255,16 @@ def simulator_timing(sizes: Sizes) -> Iterator[dict]:
                                       sizes.repeats))
 
 
-def measure_train(variant: str, seeds: int, steps: int, warmup: int) -> dict:
-    """benchmarks.train_throughput.measure, with progress reported every PROGRESS_STEPS
-    agent steps (its timer reads the loop's progress reports)."""
+def measure_train(variant: str, seeds: int, steps: int, warmup: int, **kw) -> dict:
+    """benchmarks.train_throughput.measure (kw: its protocol, extra flags), with progress
+    reported every PROGRESS_STEPS agent steps (its timer reads the loop's progress reports)."""
     import experiments.atari as atari
     from benchmarks.train_throughput import measure
 
     build = atari.config_from_args
     atari.config_from_args = lambda args: replace(build(args), chunk_steps=PROGRESS_STEPS)
     try:
-        row = measure(variant, seeds, steps, warmup)
+        row = measure(variant, seeds, steps, warmup, **kw)
     finally:
         atari.config_from_args = build
     if not row["frames_per_s"] > 0:
@@ -268,8 +273,27 @@ def measure_train(variant: str, seeds: int, steps: int, warmup: int) -> dict:
     return row
 
 
+def measure_pong(seeds: int, steps: int, warmup: int) -> dict:
+    """SPEC 8's Pong run (experiments.atari --arch reupload --variant C5D --layers 5 --game
+    pong --protocol freinberger --actions reduced --reward-scale 10): frames/s and the
+    hours its 40M frames (10M agent steps) take with `seeds` seeds side by side."""
+    row = measure_train(PONG_VARIANT, seeds, steps, warmup, protocol="freinberger",
+                        extra=PONG_FLAGS)
+    row.update(variant=PONG_KEY, model=f"{PONG_VARIANT} {' '.join(PONG_FLAGS)}",
+               projected_hours_40M_frames=round(
+                   PONG_FRAMES / row["frames_per_s_per_seed"] / 3600, 1))
+    return row
+
+
 def train_timing(sizes: Sizes, variant: str) -> Iterator[dict]:
-    """The real Atari training loop's frames/s for one variant (Breakout)."""
+    """The real Atari training loop's frames/s for one variant (Breakout), or SPEC 8's
+    Pong run (`PONG_KEY`)."""
+    if variant == PONG_KEY:
+        yield guarded({"item": "train", "variant": PONG_KEY, "game": "pong",
+                       "steps": sizes.train_steps, "warmup": sizes.train_warmup},
+                      partial(measure_pong, sizes.train_seeds, sizes.train_steps,
+                              sizes.train_warmup))
+        return
     yield guarded({"item": "train", "variant": variant, "game": TRAIN_GAME,
                    "steps": sizes.train_steps, "warmup": sizes.train_warmup},
                   partial(measure_train, variant, sizes.train_seeds, sizes.train_steps,

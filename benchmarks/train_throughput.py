@@ -28,8 +28,9 @@ PAPER_FPS_PER_CORE = {5: 1e7 / (18 * 3600) / 8, 10: 1e7 / (40 * 3600) / 8,
 
 
 def measure(variant: str, seeds: int, steps: int, warmup: int, buffer: int = 5000,
-            protocol: str = "paper") -> dict:
-    """Frames/s of one configuration's training loop after compilation."""
+            protocol: str = "paper", extra: tuple[str, ...] = ()) -> dict:
+    """Frames/s of one configuration's training loop after compilation; `extra`: more
+    `experiments.atari` flags (a later --game overrides Breakout)."""
     from experiments.atari import config_from_args, parser
     from qrl.train.host_loop import train_host
     from qrl.train.runner import prepare_out
@@ -39,7 +40,7 @@ def measure(variant: str, seeds: int, steps: int, warmup: int, buffer: int = 500
                                 str(seeds), "--frames", str(4 * total), "--learning-starts",
                                 "64", "--buffer", str(buffer), "--protocol", protocol,
                                 "--eval-episodes", "1", "--eval-max-steps", "1",
-                                "--no-tensorboard"])
+                                "--no-tensorboard", *extra])
     # progress (what the timer reads) is reported once per chunk: 100-step chunks
     config = dataclasses.replace(config_from_args(args), chunk_steps=100)
     with tempfile.TemporaryDirectory() as tmp:

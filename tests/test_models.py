@@ -276,6 +276,41 @@ def classical_counts(name: str, actions: int) -> dict:
     return counts
 
 
+REUPLOAD_ROWS = (("C4D", 5), ("C5D", 5), ("C5D", 1), ("C5D", 10), ("C8D", 5), ("C5Q", 5),
+                 ("D5D", 5))
+
+
+def reupload_counts_lines() -> list[str]:
+    """The re-uploading hybrid's section: Breakout (4 actions) and Pong's reduced set (3)."""
+    lines = ['## The re-uploading hybrid (`--arch reupload`, SPEC 8)', "",
+             "Nature DQN trunk, Dense(n L), the circuit's 3n(L+1) weights, <Z> of every qubit",
+             "then Dense(A) (D) or <Z> of qubits 0..A-1 (Q); `--input-scaling` adds n L",
+             "circuit parameters. B: Breakout (4 actions); P3: Pong with `--actions reduced`",
+             "(NOOP, RIGHT, LEFT). Variant names as for the paper's circuits: `{D|C}{n}{D|Q}` =",
+             "the paper's dense trunk or the conv trunk (Nature DQN on Atari, the small-frame",
+             "convs on MinAtar; CartPole always the vector trunk), n qubits, Dense head or",
+             "quantum readout; `--layers L` (default 5).", "",
+             "| variant | qubits | layers L | encoder | circuit | circuit + input scaling "
+             "| head (B / P3) | total (B / P3) |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for variant, layers in REUPLOAD_ROWS:
+        counts = []
+        for actions, scaling in ((4, False), (3, False), (4, True)):
+            net = net_for(variant, "reupload", actions, layers=layers, input_scaling=scaling)
+            shapes = jax.eval_shape(net.init, jax.random.PRNGKey(0),
+                                    jnp.zeros((1, *ATARI), jnp.uint8))
+            counts.append(net.param_counts(shapes))
+        b, p, s = counts
+        n = parse_variant(variant).qubits
+        assert b["circuit_params"] == 3 * n * (layers + 1)
+        assert s["circuit_params"] == b["circuit_params"] + n * layers
+        lines.append(f"| {variant} | {n} | {layers} | {b['encoder_params']:,} "
+                     f"| {b['circuit_params']:,} | {s['circuit_params']:,} "
+                     f"| {b['head_params']:,} / {p['head_params']:,} "
+                     f"| {b['total_params']:,} / {p['total_params']:,} |")
+    return [*lines, ""]
+
+
 def render_counts_doc() -> str:
     """docs/parameter_counts.md, from the same eval_shape counts the dry run prints."""
     head = ("| variant | qubits | encoder | circuit (B / P) | head (B / P) | total (B / P) "
@@ -308,6 +343,7 @@ def render_counts_doc() -> str:
                 f"| {b['head_params']:,} / {p['head_params']:,} "
                 f"| {b['total_params']:,} / {p['total_params']:,} | {qv} |")
         lines.append("")
+    lines += reupload_counts_lines()
     lines += ["## Classical networks", "",
               "| network | body (B / P) | output layer (B / P) | total (B / P) |",
               "|---|---:|---:|---:|"]
