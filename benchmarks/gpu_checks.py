@@ -279,6 +279,8 @@ def measure_pong(seeds: int, steps: int, warmup: int) -> dict:
     hours its 40M frames (10M agent steps) take with `seeds` seeds side by side."""
     row = measure_train(PONG_VARIANT, seeds, steps, warmup, protocol="freinberger",
                         extra=PONG_FLAGS)
+    for key in ("paper_frames_per_s_per_core", "ratio_to_paper_per_core"):
+        row.pop(key, None)  # the paper's 5-qubit rate is not this model's
     row.update(variant=PONG_KEY, model=f"{PONG_VARIANT} {' '.join(PONG_FLAGS)}",
                projected_hours_40M_frames=round(
                    PONG_FRAMES / row["frames_per_s_per_seed"] / 3600, 1))

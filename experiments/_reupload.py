@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from experiments._cli import positive
 from qrl.models.qnetwork import CIRCUIT_INITS
 from qrl.models.reupload_encoder import ENCODER_ACTIVATIONS
 
@@ -26,7 +27,7 @@ def positive_float(text: str) -> float:
 
 def add_reupload_flags(p: argparse.ArgumentParser) -> None:
     """--layers, --init, --encoder-activation, --input-scaling and --reward-scale."""
-    p.add_argument("--layers", type=int, default=5,
+    p.add_argument("--layers", type=positive, default=5,
                    help="re-uploading layers L (--arch reupload; default %(default)s)")
     p.add_argument("--init", default="auto", choices=CIRCUIT_INITS,
                    help="circuit weights: uniform(0, 2pi) or near-identity N(0, (0.01 pi)^2); "

@@ -105,3 +105,21 @@ def test_lr_and_reward_scale_grid_equals_independent_runs(tmp_path):
     # the values matter: the pairs of different values did not learn alike
     assert records(tmp_path / "grid", 0) != records(tmp_path / "grid", 2)
     assert records(tmp_path / "grid", 0) != records(tmp_path / "grid", 4)
+
+
+def test_cli_values_become_the_grid():
+    from experiments.cartpole import config_from_args, parser
+
+    c = config_from_args(parser().parse_args(["--lr", "1e-3", "3e-4", "1e-4",
+                                              "--reward-scale", "1", "10", "--seeds", "5"]))
+    assert c.grid_lr == (1e-3, 3e-4, 1e-4) and c.grid_reward_scale == (1.0, 10.0)
+    assert c.pairs == 30 and c.agent.lr_start == 1e-3
+    one = config_from_args(parser().parse_args(["--lr", "3e-4", "--reward-scale", "10"]))
+    assert one.grid_lr == () and one.grid_reward_scale == () and one.pairs == one.seeds
+    assert (one.agent.lr_start, one.agent.reward_scale) == (3e-4, 10.0)
+    from experiments.minatar import config_from_args as minatar_config
+    from experiments.minatar import parser as minatar_parser
+
+    m = minatar_config(minatar_parser().parse_args(["--lr", "1e-3", "1e-4", "--arch",
+                                                    "reupload", "--variant", "C4D"]))
+    assert m.pairs == 2 * m.seeds and m.model.arch == "reupload"

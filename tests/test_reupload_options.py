@@ -146,3 +146,20 @@ def test_freinberger_protocol_for_pong():
     with pytest.raises(ConfigError, match="constant"):
         config_from_args(parser().parse_args(["--lr", "1e-3", "1e-4", "--frames", "1000"]))
     assert dataclasses.replace(a).reward_scale == 10.0
+
+
+@pytest.mark.slow  # a Nature-trunk training on the CPU: ~80 s on the 2-core machine
+def test_pong_command_starts_and_checkpoints_at_smoke_scale(tmp_path):
+    from experiments.atari import config_from_args, parser
+    from qrl.train.checkpoint import Checkpoints
+    from qrl.train.runner import run
+
+    args = parser().parse_args(["--arch", "reupload", "--variant", "C5D", "--game", "pong",
+                                "--protocol", "freinberger", "--actions", "reduced",
+                                "--reward-scale", "10", "--frames", "2000", "--seeds", "1",
+                                "--eval-episodes", "1", "--eval-max-steps", "50",
+                                "--checkpoint-every", "250", "--no-tensorboard"])
+    results = run(config_from_args(args), tmp_path / "pong")
+    assert results["finished"] and results["frames"] == 2000
+    assert results["hardware_bill"]["updates_per_seed"] > 0
+    assert Checkpoints(tmp_path / "pong" / "checkpoints").latest() == 500
