@@ -71,6 +71,7 @@ def test_grid_rows_order_and_config_json(tmp_path):
                ).check()
 
 
+@pytest.mark.slow  # two short trainings: ~30 s alone, ~95 s on the loaded 2-core machine
 def test_lr_grid_equals_an_independent_run(tmp_path):
     grid = config(grid_lr=(3e-3, 3e-4))
     run(grid, tmp_path / "grid")
