@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import errno
 import json
 import math
@@ -200,8 +201,8 @@ def refuse_changes_on_resume(p: argparse.ArgumentParser, argv: Sequence[str] | N
 def add_agent_flags(p: argparse.ArgumentParser, defaults) -> None:
     """Agent flags (learning rate and its decay, loss, batch, update and target periods),
     with `defaults` (a DDQNConfig) as defaults."""
-    p.add_argument("--lr", type=positive_float, default=defaults.lr_start,
-                   help="learning rate")
+    p.add_argument("--lr", type=positive_float, nargs="+", default=[defaults.lr_start],
+                   help="learning rate; several values train side by side (vmapped)")
     p.add_argument("--lr-end", type=positive_float,
                    help="decay the learning rate linearly from --lr to this over the run")
     p.add_argument("--loss", choices=CHOICES["loss"], default=defaults.loss, help="TD loss")
@@ -243,9 +244,10 @@ def agent_from_args(defaults, args: argparse.Namespace, total_frames: int):
     """`defaults` with the flags of `add_agent_flags` applied (a run of `total_frames`)."""
     import dataclasses
 
-    agent = dataclasses.replace(defaults, lr_start=args.lr, train_freq=args.train_freq,
+    agent = dataclasses.replace(defaults, lr_start=args.lr[0], train_freq=args.train_freq,
                                 target_period=args.target_period, loss=args.loss,
-                                batch_size=args.batch_size)
+                                batch_size=args.batch_size,
+                                reward_scale=getattr(args, "reward_scale", [1.0])[0])
     if args.lr_end is not None:
         agent = dataclasses.replace(agent, lr_schedule="linear", lr_end=args.lr_end,
                                     lr_decay_frames=total_frames)

@@ -220,8 +220,8 @@ def _python(code: str, cache: Path) -> str:
 def test_importing_host_ffi_deletes_nothing(tmp_path):
     """Cache entries (and a stale kernels stamp, which the old import acted on) planted
     in the handlers' cache folder survive a fresh process's import."""
-    folder = Path(_python("from qrl.quantum.engines import host_ffi; print(host_ffi.cache_folder())",
-                          tmp_path))
+    folder = Path(_python("from qrl.quantum.engines import host_ffi; "
+                          "print(host_ffi.cache_folder())", tmp_path))
     planted = [folder / "host_ffi.forward_f32-300.py311.nbi",
                folder / "host_ffi.forward_f32-300.py311.1.nbc",
                folder / "host_ffi.kernels-hash",

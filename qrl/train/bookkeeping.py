@@ -32,16 +32,16 @@ class RunBook:
         self.meta = dict(meta or {})
         offsets = self.meta.get("offsets")
         if offsets is not None:
-            check_counters(self.meta, config.seeds)
-        self.logger = RunLogger(self.out, config.seeds, config.tensorboard, offsets)
+            check_counters(self.meta, config.pairs)
+        self.logger = RunLogger(self.out, config.pairs, config.tensorboard, offsets)
         check_tree(self.out, "checkpoints")
         self.checkpoints = Checkpoints(self.out / "checkpoints")
         self.timer = SaveTimer(config.checkpoint_minutes)
-        self.returns = [deque(maxlen=SOLVED_WINDOW) for _ in range(config.seeds)]
+        self.returns = [deque(maxlen=SOLVED_WINDOW) for _ in range(config.pairs)]
         self.solved_at: list[int | None] = list(self.meta.get("solved_at",
-                                                              [None] * config.seeds))
-        self.episodes = list(self.meta.get("episodes", [0] * config.seeds))
-        self.evals: list[list[float]] = [[] for _ in range(config.seeds)]
+                                                              [None] * config.pairs))
+        self.episodes = list(self.meta.get("episodes", [0] * config.pairs))
+        self.evals: list[list[float]] = [[] for _ in range(config.pairs)]
         if offsets is not None:
             self._reload_returns()
         self.frames = int(self.meta.get("frames", 0))
@@ -55,7 +55,7 @@ class RunBook:
     def _reload_returns(self) -> None:
         """The returns and evaluations of the kept records; their episode count must be the
         checkpoint's (else the files and the checkpoint are not of one run)."""
-        for k in range(self.config.seeds):
+        for k in range(self.config.pairs):
             name = self.out / "metrics" / f"seed{k}.jsonl"
             train = 0
             for n, line in enumerate(self.logger.lines(k), 1):
@@ -92,7 +92,7 @@ class RunBook:
 
     def evaluation(self, frames: int, returns: np.ndarray) -> None:
         """Log one evaluation per seed (mean return over its episodes)."""
-        for k in range(self.config.seeds):
+        for k in range(self.config.pairs):
             value = float(np.mean(returns[k]))
             self.evals[k].append(value)
             self.logger.log(k, {"kind": "eval", "frames": frames, "episode_return": value,
@@ -155,6 +155,8 @@ class RunBook:
             "mean_last100_return": [float(np.mean(r)) if r else None for r in self.returns],
             "episodes": self.episodes,
         }
+        if self.config.pairs != self.config.seeds:  # a hyper-parameter grid: lists per pair
+            results["pairs"] = self.config.pairs
         if self.config.env.name.lower().startswith("cartpole"):
             results["solved_at_frames"] = self.solved_at
             results["seeds_solved"] = sum(s is not None for s in self.solved_at)

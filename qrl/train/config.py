@@ -38,6 +38,8 @@ class EnvConfig:
     atari_env: str = "vector"     # "vector" (ale-py's C++ env) | "python" (resumes games exactly)
     episodic_life: bool = False   # Atari: a lost life is terminal for the TD target (Nature DQN)
     serve: bool = False           # Atari: FIRE right after a lost life (baselines' FireReset)
+    actions: tuple[int, ...] = ()  # Atari: the minimal-set actions the agent uses (): all
+    noop_max: int = 30            # Atari: up to this many no-op actions at a game's start
 
     def __post_init__(self) -> None:
         check_types(self, "env")
@@ -91,6 +93,15 @@ class RunConfig:
     tensorboard: bool = True
     seed_axis: str = "auto"       # auto | vmap | map | unroll: host-loop updates (seed_axis.py)
     buffer_note: str = ""         # how the replay size was chosen (Atari: --buffer auto's line)
+    grid_lr: tuple[float, ...] = ()  # learning rates trained side by side (hyper_axis.py)
+    grid_reward_scale: tuple[float, ...] = ()  # reward scales trained side by side
+
+    @property
+    def pairs(self) -> int:
+        """Length of the vmapped axis: (value, seed) pairs of a grid, else the seeds."""
+        from qrl.train.hyper_axis import pair_count
+
+        return pair_count(self)
 
     def __post_init__(self) -> None:
         """Types checked; fields that do not apply to this run hold their defaults."""
@@ -117,6 +128,12 @@ class RunConfig:
         if not self.buffer_note:
             d.pop("buffer_note")
         d["variant"] = self.model.variant
+        if self.grid_lr or self.grid_reward_scale:
+            from qrl.train.hyper_axis import grid_rows
+
+            d["grid"] = grid_rows(self)  # pair k -> its lr, reward scale and seed index
+        else:
+            del d["grid_lr"], d["grid_reward_scale"]  # a run without a grid: as before
         return d
 
     @classmethod
@@ -128,11 +145,17 @@ class RunConfig:
         d = dict(d)
         d.pop("variant", None)
         d.pop("resolved", None)
+        d.pop("grid", None)
+        for name in ("grid_lr", "grid_reward_scale"):
+            if isinstance(d.get(name), list):
+                d[name] = tuple(d[name])
         parts = {}
         for name, kind in (("env", EnvConfig), ("model", ModelConfig), ("agent", DDQNConfig)):
             part = d.pop(name, {})
             if not isinstance(part, dict):
                 raise ConfigError(f"config {name!r} must be a JSON object, got {part!r}")
+            if name == "env" and isinstance(part.get("actions"), list):
+                part = {**part, "actions": tuple(part["actions"])}
             known = {f.name for f in dataclasses.fields(kind)}
             unknown = sorted(set(part) - known)
             if unknown:
@@ -197,3 +220,10 @@ class RunConfig:
         if self.seed_axis not in SEED_AXES:
             raise ConfigError(f"unknown --seed-axis {self.seed_axis!r}; valid: "
                              f"{', '.join(SEED_AXES)}")
+        if self.grid_lr and self.agent.lr_schedule != "constant":
+            raise ConfigError("several --lr values train with constant learning rates; "
+                              "drop --lr-end (or give one --lr)")
+        if any(not v > 0 for v in self.grid_lr + self.grid_reward_scale):
+            raise ConfigError("--lr and --reward-scale values must be > 0")
+        if self.env.actions and self.env.serve:
+            raise ConfigError("--serve presses FIRE; it cannot be used with --actions reduced")

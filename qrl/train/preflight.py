@@ -62,7 +62,7 @@ def preflight(config: RunConfig) -> None:
     nothing is written."""
     config.check()
     shape, actions, dtype = env_spec(config)
-    need = config.seeds * state_bytes(config, shape, actions, dtype)
+    need = config.pairs * state_bytes(config, shape, actions, dtype)
     check_memory(need, available_bytes(),
-                 f"the agents' states ({config.seeds} seeds, replay "
+                 f"the agents' states ({config.pairs} seeds, replay "
                  f"{config.agent.buffer_size:,} per seed)")
