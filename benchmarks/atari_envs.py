@@ -3,11 +3,11 @@
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
 
+from benchmarks._help import parser
 from qrl.envs.atari import make_atari
 from qrl.envs.atari_python import AtariPyEnv
 
@@ -24,7 +24,7 @@ def steps_per_second(env, steps: int, seed: int = 0) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = parser(__doc__)
     p.add_argument("--game", default="breakout")
     p.add_argument("--envs", type=int, nargs="+", default=[1, 4])
     p.add_argument("--steps", type=int, default=2_000)

@@ -23,6 +23,8 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from benchmarks._help import parser
+
 RESULT = "gpu_check.json"
 FULL_VARIANTS = ("D5Q", "D10Q", "D15Q", "C15Q", "classical", "nature")
 QUICK_VARIANTS = ("D5Q",)
@@ -175,7 +177,7 @@ def write(path: Path, result: dict, t0: float) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = parser(__doc__)
     p.add_argument("--out", type=Path, help="folder for gpu_check.json")
     p.add_argument("--quick", action="store_true", help="tiny sizes, a few steps: any machine")
     p.add_argument("--skip", nargs="+", default=[], choices=SECTION_NAMES,

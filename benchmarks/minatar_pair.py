@@ -1,7 +1,6 @@
 """Two MinAtar trainings side by side in one process, chunk by chunk interleaved.
 
-`python -m benchmarks.minatar_pair [--a "--variant C5Q --engine host --conv patches"]
-[--b "--variant minatar --conv patches"] [--steps 60000]`
+`python -m benchmarks.minatar_pair [--a "--variant C5Q"] [--b "--variant minatar"] [--steps 60000]`
 
 Each arm is the training loop `python -m experiments.minatar <flags>` runs (the same
 config, `JaxStepper`, chunk and evaluation schedule, final evaluation), without its
@@ -16,13 +15,13 @@ the steady chunks. Prints one JSON line.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
 import shlex
 import time
 
+from benchmarks._help import parser
 from experiments.minatar import config_from_args
 from experiments.minatar import parser as minatar_parser
 from qrl.train.driver import eval_seed, frames_per_step, next_chunk, total_steps
@@ -46,9 +45,9 @@ def _timed(fn, *args) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--a", default="--variant C5Q --engine host --conv patches")
-    p.add_argument("--b", default="--variant minatar --conv patches")
+    p = parser(__doc__)
+    p.add_argument("--a", default="--variant C5Q", help="experiments.minatar flags of arm a")
+    p.add_argument("--b", default="--variant minatar", help="experiments.minatar flags of arm b")
     p.add_argument("--steps", type=int, default=60_000, help="env steps per seed")
     args = p.parse_args()
     arms = {"a": _arm(args.a, args.steps), "b": _arm(args.b, args.steps)}

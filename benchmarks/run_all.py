@@ -10,12 +10,12 @@ a child process on the same machine, each peer checking its readouts against qrl
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+from benchmarks._help import parser
 from benchmarks.simulator import bench
 from benchmarks.workload import workload
 
@@ -73,7 +73,7 @@ def table(qrl_rows: list[dict], peer_rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = parser(__doc__)
     p.add_argument("--qubits", type=int, nargs="+", default=[5, 10, 15])
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--repeats", type=int, default=5)

@@ -9,7 +9,6 @@ with respect to every per-sample input and every weight.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -20,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from benchmarks._help import parser
 from qrl.quantum import DIFF_METHODS, build_circuit, compile_circuit
 from qrl.quantum.engines import DEFAULT_BLOCK_QUBITS, METHODS, batched_readouts
 
@@ -81,7 +81,7 @@ def time_forward_and_grad(run, inputs, weights, repeats: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = parser(__doc__)
     p.add_argument("--qubits", type=int, nargs="+", default=[5, 10, 15])
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--actions", type=int, default=4)

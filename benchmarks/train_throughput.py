@@ -13,7 +13,6 @@ JSON line: frames/s summed over seeds, per seed, and per CPU core, beside the pa
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
@@ -21,6 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks._help import parser
 from benchmarks.simulator import machine
 
 PAPER_FPS_PER_CORE = {5: 1e7 / (18 * 3600) / 8, 10: 1e7 / (40 * 3600) / 8,
@@ -76,7 +76,7 @@ def measure(variant: str, seeds: int, steps: int, warmup: int, buffer: int = 500
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = parser(__doc__)
     p.add_argument("--variants", nargs="+", default=["D5Q", "D10Q", "D15Q", "C10Q", "classical"])
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 5])
     p.add_argument("--steps", type=int, default=400, help="timed agent steps")

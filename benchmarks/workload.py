@@ -10,13 +10,13 @@ radians, power gates as exponents).  Peers take every gate value as its own para
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 
+from benchmarks._help import parser
 from qrl.quantum import build_circuit, compile_circuit
 
 
@@ -39,7 +39,7 @@ def workload(n_qubits: int, batch: int, actions: int = 4, arch: str = "paper",
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = parser(__doc__)
     p.add_argument("--qubits", type=int, nargs="+", default=[5, 10, 15])
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--actions", type=int, default=4)
