@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-slow test-all lint bench bench-gpu gpu-wheels clean
+.PHONY: setup demo test test-slow test-all lint bench bench-gpu gpu-wheels results clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -35,6 +35,11 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run_all --qubits 5 10 15 --batch 32
+
+# Rerun the CPU-sized headline rows from this commit (runs/results/<commit>/) and rewrite their
+# tables in docs/results/ (about 10 minutes on 2 cores; `--quick` for a tiny check).
+results: $(STAMP)
+	$(BIN)/python -m experiments.results $(RESULTS_ARGS)
 
 # The prepared GPU check (docs/gpu.md): one JSON in $(GPU_OUT), at most 8 minutes on one GPU.
 # It runs with .venv's python where there is one, else python3 (a GPU image's own).

@@ -1,0 +1,77 @@
+"""`make results`: the tables between a page's markers are rewritten, nothing else changes."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from qrl.analysis.results_pages import ROWS, TABLES, markers, rewrite
+from qrl.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs" / "results"
+
+
+def _page(name: str, inside: str) -> str:
+    start, end = markers(name)
+    return f"# page\n\nabove, kept\n\n{start}\n{inside}\n{end}\n\nbelow, kept\n"
+
+
+def test_rewrite_replaces_only_the_span_between_the_markers():
+    text = _page("cartpole", "| old | table |") + _page("minatar", "| other |")
+    new = rewrite(text, "cartpole", "| new | table |")
+    assert new == text.replace("| old | table |", "| new | table |")
+    assert rewrite(new, "cartpole", "| new | table |") == new  # idempotent
+
+
+@pytest.mark.parametrize("text", ["no markers", _page("cartpole", "a") + _page("cartpole", "b"),
+                                  "<!-- /results:cartpole -->\n<!-- results:cartpole -->\n"])
+def test_rewrite_refuses_a_page_without_exactly_one_marker_pair(text):
+    with pytest.raises(ConfigError):
+        rewrite(text, "cartpole", "x")
+
+
+def test_every_table_has_its_markers_in_the_repository_pages():
+    for name in TABLES:
+        page = DOCS / next(r.page for r in ROWS if r.table == name)
+        start, end = markers(name)
+        text = page.read_text()
+        assert text.count(start) == 1 and text.count(end) == 1, page
+        assert text.index(start) < text.index(end)
+
+
+def test_quick_run_rewrites_the_table_from_a_real_run(tmp_path):
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    before = _page("cartpole", "| stale | row |")
+    (docs / "cartpole.md").write_text(before)
+    runs = tmp_path / "runs"
+    cmd = [sys.executable, "-m", "experiments.results", "--quick", "--only", "cartpole-mlp",
+           "--runs", str(runs), "--docs", str(docs)]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    after = (docs / "cartpole.md").read_text()
+    start, end = markers("cartpole")
+    head, rest = after.split(start)
+    inside, tail = rest.split(end)
+    assert head == before.split(start)[0] and tail == before.split(end)[1]  # outside untouched
+    assert "stale" not in inside
+    assert "python -m experiments.cartpole --variant mlp --seeds 5 --steps 1000" in inside
+    row = next(line for line in inside.splitlines() if line.startswith("| mlp (classical)"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[2] == "5" and cells[3] == "1,000"  # seeds and steps from results.json
+    assert "commit " in inside and "cores" in inside
+    # a second call reuses the finished run and writes the same table
+    again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0 and "reusing" in again.stderr
+    assert (docs / "cartpole.md").read_text() == after
+
+
+def test_unknown_row_is_one_error_line(tmp_path):
+    done = subprocess.run([sys.executable, "-m", "experiments.results", "--only", "nope",
+                           "--runs", str(tmp_path)], cwd=ROOT, capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
