@@ -105,8 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     for row in rows:
         run_row(row, runs, args.quick)
     header = (f"Measured by `make results`{' --quick (tiny budgets)' if args.quick else ''} "
-              f"at commit {rev} on {machine()}; wall (process) includes compilation, "
-              f"`results.json` wall is the training alone. Run folders: "
+              f"at commit {rev} on {machine()}; wall (process) includes compilation, a "
+              f"training's `results.json` wall is the training alone. Run folders: "
               f"`{runs if not runs.is_absolute() else runs.name}`.")
     for page in write_pages(docs, rows, runs, args.quick, header):
         print(f"[results] rewrote {page}", file=sys.stderr)

@@ -35,9 +35,12 @@ class Row:
     module: str
     args: tuple[str, ...]
     quick: tuple[str, ...]  # appended under --quick: a tiny budget
+    quick_replaces: bool = False  # under --quick, `quick` replaces `args` instead
 
     def argv(self, quick: bool) -> list[str]:
         """The CLI's arguments (without --out)."""
+        if quick and self.quick_replaces:
+            return list(self.quick)
         return [*self.args, *(self.quick if quick else ())]
 
     def command(self, quick: bool) -> str:
@@ -59,7 +62,8 @@ ROWS: tuple[Row, ...] = (
     Row("gradient-variance", "gradient-variance", "gradient-variance.md", "gradient variance",
         "experiments.gradient_variance",
         ("--qubits", "2", "4", "6", "8", "10", "12", "--samples", "200", "--no-progress"),
-        ("--qubits", "4", "6", "--samples", "8", "--boot", "20")),
+        ("--qubits", "4", "6", "--samples", "8", "--boot", "20", "--no-progress"),
+        quick_replaces=True),
 )
 TABLES = tuple(dict.fromkeys(r.table for r in ROWS))
 
