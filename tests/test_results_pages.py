@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -75,3 +76,26 @@ def test_unknown_row_is_one_error_line(tmp_path):
                            "--runs", str(tmp_path)], cwd=ROOT, capture_output=True, text=True,
                           timeout=60)
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
+
+
+def _outside(text: str, name: str) -> tuple[str, str]:
+    start, end = markers(name)
+    return text.split(start)[0], text.split(end)[1]
+
+
+@pytest.mark.slow  # every row at --quick budgets: a few minutes on 2 cores
+def test_quick_run_of_every_row_rewrites_only_the_marked_tables(tmp_path):
+    docs = tmp_path / "results"
+    shutil.copytree(DOCS, docs)
+    done = subprocess.run([sys.executable, "-m", "experiments.results", "--quick",
+                           "--runs", str(tmp_path / "runs"), "--docs", str(docs)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=1200)
+    assert done.returncode == 0, done.stderr[-2000:]
+    for page in DOCS.iterdir():
+        before, after = page.read_text(), (docs / page.name).read_text()
+        names = [n for n in TABLES if markers(n)[0] in before]
+        if not names:
+            assert after == before, page.name
+        for name in names:
+            assert _outside(after, name) == _outside(before, name), page.name
+            assert after != before and "--quick" in after, page.name
