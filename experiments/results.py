@@ -9,7 +9,8 @@ Rows: CartPole D5D and mlp (5 seeds x 100k steps), MinAtar Breakout C5Q and the 
 `minatar` network (3 seeds x 60k), the gradient-variance study (2-12 qubits, 200 draws),
 each the real CLI with its defaults (no engine flags). Run folders go to
 runs/results/<commit>/<row>; a row whose folder already holds a finished run is read, not
-rerun. Each page's table between `<!-- results:NAME -->` and `<!-- /results:NAME -->` is
+rerun. A table is rewritten once all of its rows have run (with --quick, from those that
+have). Each page's table between `<!-- results:NAME -->` and `<!-- /results:NAME -->` is
 rewritten with the commit, the machine and the wall times; nothing else on the page changes.
 """
 
@@ -108,8 +109,13 @@ def main(argv: list[str] | None = None) -> int:
               f"at commit {rev} on {machine()}; wall (process) includes compilation, a "
               f"training's `results.json` wall is the training alone. Run folders: "
               f"`{runs if not runs.is_absolute() else runs.name}`.")
-    for page in write_pages(docs, rows, runs, args.quick, header):
+    written = write_pages(docs, rows, runs, args.quick, header, partial=args.quick)
+    for page in written:
         print(f"[results] rewrote {page}", file=sys.stderr)
+    for table in dict.fromkeys(r.table for r in rows):
+        if not any(p.name == next(r.page for r in ROWS if r.table == table) for p in written):
+            print(f"[results] left the {table} table as it was: not all of its rows have run "
+                  f"in {runs} (run them, or --only {table})", file=sys.stderr)
     return 0
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -9,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from qrl.analysis.results_pages import ROWS, TABLES, markers, rewrite
+from qrl.analysis.results_pages import ROWS, TABLES, markers, rewrite, write_pages
 from qrl.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -99,3 +100,31 @@ def test_quick_run_of_every_row_rewrites_only_the_marked_tables(tmp_path):
         for name in names:
             assert _outside(after, name) == _outside(before, name), page.name
             assert after != before and "--quick" in after, page.name
+
+
+def _fake_cartpole_run(runs: Path, key: str, returns: list[float]) -> None:
+    run = runs / key
+    run.mkdir(parents=True)
+    (run / "results.json").write_text(json.dumps({
+        "finished": True, "seeds": len(returns), "frames": 100_000, "wall_s": 80.0,
+        "mean_last100_return": returns, "final_eval_return": [9.5] * len(returns),
+        "solved_at_frames": [None] * len(returns), "seeds_solved": 0}))
+
+
+def test_a_table_with_a_row_missing_is_left_alone_unless_partial(tmp_path):
+    docs, runs = tmp_path / "docs", tmp_path / "runs"
+    docs.mkdir()
+    before = _page("cartpole", "| old | table |")
+    (docs / "cartpole.md").write_text(before)
+    _fake_cartpole_run(runs, "cartpole-mlp", [201.0, 187.0])
+    mlp = [r for r in ROWS if r.key == "cartpole-mlp"]
+    assert write_pages(docs, mlp, runs, False, "header") == []
+    assert (docs / "cartpole.md").read_text() == before
+    assert write_pages(docs, mlp, runs, False, "header", partial=True) == [docs / "cartpole.md"]
+    inside = (docs / "cartpole.md").read_text().split(markers("cartpole")[0])[1]
+    assert "| 201, 187 |" in inside and "old" not in inside
+    _fake_cartpole_run(runs, "cartpole-D5D", [150.0, 99.0])
+    (docs / "cartpole.md").write_text(before)
+    assert write_pages(docs, mlp, runs, False, "header") == [docs / "cartpole.md"]
+    text = (docs / "cartpole.md").read_text()
+    assert text.index("| D5D (hybrid)") < text.index("| mlp (classical)")  # both rows, in order

@@ -194,15 +194,18 @@ def rewrite(text: str, name: str, block: str) -> str:
     return pattern.sub(lambda _: f"{start}\n{block.rstrip()}\n{end}", text)
 
 
-def write_pages(docs: Path, rows: Sequence[Row], runs: Path, quick: bool,
-                header: str) -> list[Path]:
-    """Rewrite the tables of `rows` in `docs` (the docs/results folder); the pages written."""
+def write_pages(docs: Path, rows: Sequence[Row], runs: Path, quick: bool, header: str,
+                partial: bool = False) -> list[Path]:
+    """Rewrite the tables of `rows` in `docs` (the docs/results folder); the pages written.
+    A table is rewritten only when every one of its rows has finished in `runs` (so a page
+    never loses a row), unless `partial`, when the finished ones make the table."""
     timings = read_json(runs / TIMINGS) or {}
     written = []
     for name in dict.fromkeys(r.table for r in rows):
         page = docs / next(r.page for r in rows if r.table == name)
-        mine = [r for r in ROWS if r.table == name and finished(runs / r.key, r)]
-        if not mine:
+        table_rows = [r for r in ROWS if r.table == name]
+        mine = [r for r in table_rows if finished(runs / r.key, r)]
+        if not mine or (len(mine) < len(table_rows) and not partial):
             continue
         text = page.read_text()
         page.write_text(rewrite(text, name, table(name, mine, runs, timings, quick, header)))
