@@ -221,11 +221,28 @@ def add_shots_flag(p: argparse.ArgumentParser) -> None:
                    help="N-shot readouts and shift-rule gradients on shots; left out: exact")
 
 
-def add_engine_flag(p: argparse.ArgumentParser) -> None:
-    """`--engine`: the circuit simulator (qrl/quantum/engines.py); auto picks by size."""
-    from qrl.quantum.engines.registry import ENGINE_NAMES as METHODS
+def add_diff_flag(p: argparse.ArgumentParser) -> None:
+    """`--diff`: how circuit gradients are taken; left out, what fits the run."""
+    from qrl.quantum import DIFF_METHODS
 
-    p.add_argument("--engine", default="auto", choices=METHODS,
+    p.add_argument("--diff", choices=DIFF_METHODS,
+                   help="circuit gradient; left out: adjoint, or parameter_shift with --shots "
+                        "(the only rule that works on sampled readouts)")
+
+
+def diff_from_args(args: argparse.Namespace) -> str:
+    """--diff as given, else adjoint (exact readouts) or parameter_shift (with --shots)."""
+    if args.diff is not None:
+        return args.diff
+    return "parameter_shift" if getattr(args, "shots", None) else "adjoint"
+
+
+def add_engine_flag(p: argparse.ArgumentParser) -> None:
+    """`--engine`: the circuit engine (qrl/quantum/engines/registry.py); auto picks the
+    fastest measured one for the circuit's size and the backend."""
+    from qrl.quantum.engines.registry import ENGINE_NAMES
+
+    p.add_argument("--engine", default="auto", choices=ENGINE_NAMES,
                    help="circuit simulator: auto (by size and backend), heisenberg, "
                         "blocks, pairs, or host (CPU: compiled numba loops; adjoint only)")
 

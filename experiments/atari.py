@@ -19,10 +19,12 @@ from experiments._cli import (
     RESUME_NOTE,
     Parser,
     add_conv_flag,
+    add_diff_flag,
     add_engine_flag,
     add_resume_flags,
     add_shots_flag,
     description,
+    diff_from_args,
     guarded,
     nonnegative,
     nonnegative_float,
@@ -41,7 +43,6 @@ from qrl.agents.config import DDQNConfig
 from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig, make_q_network
 from qrl.models.variants import parse_variant
-from qrl.quantum import DIFF_METHODS
 from qrl.quantum.circuit.architectures import ARCHITECTURES, SYMBOL_ORDERS
 from qrl.train.config import ATARI_ENVS, EnvConfig, RunConfig
 from qrl.train.seed_axis import SEED_AXES
@@ -94,8 +95,7 @@ def parser() -> argparse.ArgumentParser:
                         "1,000,000 (at most the run's length) where it fits in memory, else "
                         "the largest size that fits")
     p.add_argument("--learning-starts", type=positive, help="transitions before learning")
-    p.add_argument("--diff", default="adjoint",
-                   choices=DIFF_METHODS)
+    add_diff_flag(p)
     add_shots_flag(p)
     add_engine_flag(p)
     add_conv_flag(p)
@@ -129,7 +129,8 @@ def parser() -> argparse.ArgumentParser:
 def model_config(args: argparse.Namespace) -> ModelConfig:
     parse_variant(args.variant)
     return ModelConfig(variant=args.variant, arch=args.arch, qubits=args.qubits,
-                       diff=args.diff, symbol_order=args.symbol_order, reupload=args.reupload,
+                       diff=diff_from_args(args), symbol_order=args.symbol_order,
+                       reupload=args.reupload,
                        identity_init=args.identity_init, output_scaling=args.output_scaling,
                        shots=args.shots, engine=args.engine,
                        conv=args.conv, **model_options(args))

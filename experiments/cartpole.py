@@ -15,11 +15,13 @@ from experiments._cli import (
     RESUME_NOTE,
     Parser,
     add_agent_flags,
+    add_diff_flag,
     add_engine_flag,
     add_resume_flags,
     add_shots_flag,
     agent_from_args,
     description,
+    diff_from_args,
     guarded,
     nonnegative,
     positive,
@@ -31,7 +33,7 @@ from qrl.agents.config import DDQNConfig
 from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig
 from qrl.models.variants import parse_variant
-from qrl.quantum import ARCHITECTURES, DIFF_METHODS
+from qrl.quantum import ARCHITECTURES
 from qrl.quantum.circuit.architectures import SYMBOL_ORDERS
 from qrl.train.config import EnvConfig, RunConfig
 
@@ -58,8 +60,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--envs", type=positive,
                    help="parallel envs per seed (left out: 4, or 1 with --env gymnasium)")
     p.add_argument("--env", default="jax", choices=["jax", "gymnasium"])
-    p.add_argument("--diff", default="adjoint",
-                   choices=DIFF_METHODS)
+    add_diff_flag(p)
     p.add_argument("--qubits", type=positive, help="override the variant's qubit count")
     p.add_argument("--reupload", action="store_true", help="data re-uploading (--arch paper)")
     p.add_argument("--output-scaling", action="store_true", help="trainable <Z> scaling")
@@ -84,7 +85,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     config = RunConfig(
         env=EnvConfig(name="CartPole-v1", backend=args.env,
                       num_envs=args.envs or (4 if args.env == "jax" else 1)),
-        model=ModelConfig(variant=args.variant, arch=args.arch, diff=args.diff,
+        model=ModelConfig(variant=args.variant, arch=args.arch, diff=diff_from_args(args),
                           symbol_order=args.symbol_order, shots=args.shots,
                           engine=args.engine, qubits=args.qubits, reupload=args.reupload,
                           output_scaling=args.output_scaling, **model_options(args)),

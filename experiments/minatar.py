@@ -17,11 +17,13 @@ from experiments._cli import (
     Parser,
     add_agent_flags,
     add_conv_flag,
+    add_diff_flag,
     add_engine_flag,
     add_resume_flags,
     add_shots_flag,
     agent_from_args,
     description,
+    diff_from_args,
     guarded,
     nonnegative,
     positive,
@@ -74,6 +76,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--qubits", type=positive, help="override the variant's qubit count")
     add_reupload_flags(p)
     add_shots_flag(p)
+    add_diff_flag(p)
     add_engine_flag(p)
     add_conv_flag(p)
     p.add_argument("--eval-every", type=nonnegative, default=10_000,
@@ -95,7 +98,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     n_actions(game)  # a game the installed gymnax cannot run fails here, before the run
     config = RunConfig(
         env=EnvConfig(name=game, backend="jax", num_envs=args.envs),
-        model=ModelConfig(variant=args.variant, arch=args.arch,
+        model=ModelConfig(variant=args.variant, arch=args.arch, diff=diff_from_args(args),
                           symbol_order=args.symbol_order,
                           output_scaling=args.output_scaling, shots=args.shots,
                           engine=args.engine, conv=args.conv, qubits=args.qubits,

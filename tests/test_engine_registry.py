@@ -71,3 +71,18 @@ def test_heisenberg_needs_a_suffix_and_engines_keep_to_their_qubit_range():
 def test_every_typed_engine_is_registered():
     assert set(ENGINE_NAMES) - {"auto"} <= set(ENGINES)
     assert ENGINE_NAMES[0] == "auto"
+
+
+def test_auto_falls_back_from_host_when_the_ffi_is_refused(monkeypatch, capsys):
+    """A jax whose XLA FFI the host engine cannot read: auto warns once and picks the next
+    row of the table; an explicit --engine host still refuses at build time."""
+    from qrl.quantum.engines import host_ffi
+
+    def refuse() -> str:
+        raise ConfigError("the XLA FFI API is 0.9, the host engine reads 0.1-0.3")
+
+    monkeypatch.setattr(host_ffi, "check_ffi", refuse)
+    model = resolve_model(ModelConfig(variant="D5D"), "cpu")
+    assert model.engine == "heisenberg"
+    assert "auto uses engine 'heisenberg' instead" in capsys.readouterr().err
+    assert resolve_model(ModelConfig(variant="D5D", engine="host"), "cpu").engine == "host"

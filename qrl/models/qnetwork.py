@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -123,8 +124,17 @@ def resolve_model(model: ModelConfig, backend: str | None = None) -> ModelConfig
         probe = _circuit(model, variant, 2)
     except ValueError as e:
         raise ConfigError(str(e)) from None
-    engine = registry.check(model.engine, probe, backend, model.diff,
-                            check_shots(model.shots) is not None)
+    shots = check_shots(model.shots) is not None
+    engine = registry.check(model.engine, probe, backend, model.diff, shots)
+    if model.engine == "auto" and engine == "host":
+        from qrl.quantum.engines import host_ffi
+
+        try:
+            host_ffi.check_ffi()
+        except ConfigError as err:  # this jax's FFI is not the one the host engine reads
+            engine = registry.choose(probe, backend, model.diff, shots, host=False)
+            print(f"warning: {str(err).splitlines()[0]}; auto uses engine {engine!r} instead",
+                  file=sys.stderr)
     return replace(model, engine=engine, conv=conv)
 CIRCUIT_INITS = ("auto", "uniform", "near-identity")
 

@@ -54,14 +54,16 @@ BLOCKS_FROM_QUBITS = 8
 HEISENBERG_BELOW_QUBITS = 7
 
 
-def choose(circuit: Circuit, backend: str, diff: str, shots: bool = False) -> str:
-    """The engine "auto" runs: THE table of defaults, each row the measurement behind it."""
+def choose(circuit: Circuit, backend: str, diff: str, shots: bool = False,
+           host: bool = True) -> str:
+    """The engine "auto" runs: THE table of defaults, each row the measurement behind it
+    (`host=False`: the choice where the host engine cannot run, e.g. an unknown XLA FFI)."""
     n = circuit.n_qubits
     if shots:  # the only engine that samples readouts
         return "shots"
     if diff == "parameter_shift":  # the only exact engine with the shift rule
         return "pairs"
-    if backend == "cpu" and diff == "adjoint" and n <= HOST_UP_TO_QUBITS:
+    if host and backend == "cpu" and diff == "adjoint" and n <= HOST_UP_TO_QUBITS:
         # 2-core CPU, 5 qubits: CartPole D5D 5 seeds x 100k 95 s vs ~499 s with the old
         # auto (heisenberg); 5 seeds x 32 gradient 4.2 ms vs 11.4 ms heisenberg; MinAtar C5Q
         # / classical 1.41x side by side (README Performance, benchmarks/README.md).
