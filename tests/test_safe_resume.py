@@ -121,37 +121,3 @@ def test_choices_are_written_once():
         from qrl.agents.config import DDQNConfig
 
         DDQNConfig(loss="l1")
-
-
-@pytest.mark.slow  # out of make test (CI time): a legacy layout
-def test_a_host_run_checkpointed_before_issue_14_resumes(tmp_path):
-    """Checkpoints of the old host-loop layout (train, buffer, key; pickled env states)
-    still resume: the games restart and the run finishes."""
-    sys.path.insert(0, "tests")
-    import jax
-    from test_loops import config
-
-    from qrl.train.checkpoint import Checkpoints
-    from qrl.train.control import Interrupted
-    from qrl.train.host_loop import HostStepper, LegacyHostState
-    from qrl.train.runner import run
-
-    cfg = config("gymnasium", total_frames=200, chunk_steps=50)
-    out = tmp_path / "r"
-    with pytest.raises(Interrupted):
-        run(cfg, out, stop_after_steps=100)
-    ckpt = Checkpoints(out / "checkpoints")
-    state, meta = ckpt.restore(jax.device_get(HostStepper(cfg).state))
-    meta.pop("agent_episodes")
-    meta["env_state"] = {"envs": [{"rng": payload(tmp_path / "pwned")}] * 2}
-    meta["pending_metrics"] = [[[], []], [[], []], [[], []]]
-    ckpt.close()
-    import shutil
-
-    shutil.rmtree(out / "checkpoints")
-    ckpt = Checkpoints(out / "checkpoints")
-    ckpt.save(100, LegacyHostState(state.train, state.buffer, state.key), meta)
-    ckpt.close()
-    results = run(cfg, out, resume=True)
-    assert results["finished"] and results["frames"] == 200
-    assert not (tmp_path / "pwned").exists()

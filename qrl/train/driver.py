@@ -152,14 +152,7 @@ def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
                 lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype,
                                                sharding=getattr(x, "sharding", None)),
                 stepper.state)
-            try:
-                state, meta = ckpt.restore(stepper.state, step, verify=False)
-            except ConfigError:
-                if not hasattr(stepper, "legacy"):
-                    raise
-                like, convert = stepper.legacy()  # a checkpoint of an earlier layout
-                state, meta = ckpt.restore(like, step, verify=False)
-                state = convert(state)
+            state, meta = ckpt.restore(stepper.state, step, verify=False)
             stepper.restore(state, meta)
             for s in newer:  # going back: the later steps are no longer this run's
                 ckpt.delete(s)

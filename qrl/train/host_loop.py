@@ -11,9 +11,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import struct
 
-from qrl.agents.dqn import AgentState, LearnStats, make_agent, reset_stats, stats_means
+from qrl.agents.dqn import make_agent, reset_stats, stats_means
 from qrl.agents.schedules import updates_due
 from qrl.agents.transition_buffer import Transition
 from qrl.envs.common import HostEnv, SavableEnv
@@ -27,15 +26,6 @@ from qrl.train.jax_loop import init_pairs
 from qrl.train.memory import available_bytes, check_fits
 from qrl.train.seed_axis import over_seeds, resolve_seed_axis
 from qrl.train.sharding import shard_seeds
-
-
-@struct.dataclass
-class LegacyHostState:
-    """The host loop's checkpointed state before issue 14 (no learning statistics)."""
-
-    train: Any
-    buffer: Any
-    key: jax.Array
 
 
 def make_env(config: RunConfig, copies: int, seed: int) -> HostEnv:
@@ -216,14 +206,6 @@ class HostStepper:
         self.obs = self.env.reset(seed=self.config.seed + 7919 * step)
         self.first = np.ones_like(self.first)
         self.state = self._cut(self.state)  # the stored stream ends here
-
-    def legacy(self) -> tuple[LegacyHostState, Any]:
-        """(shape of an earlier checkpoint layout, its conversion): Atari runs started
-        before issue 14 resume (their learning statistics start from zero)."""
-        s = self.state
-        zeros = jax.vmap(lambda _: LearnStats.zeros())(jnp.arange(self.config.pairs))
-        return LegacyHostState(s.train, s.buffer, s.key), lambda old: AgentState(
-            old.train, old.buffer, old.key, zeros)
 
     def close(self) -> None:
         self.env.close()
