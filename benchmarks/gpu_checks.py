@@ -26,7 +26,7 @@ ENGINES = ("pairs", "blocks", "default")  # "default": compile_circuit's own cho
 CIRQ_TOLERANCE = 1e-4
 CIRQ_SAMPLES = 1  # Cirq takes seconds per 15-qubit sample of the paper circuit
 TRAIN_GAME = "breakout"
-PONG_KEY = "pong-reupload"  # SPEC 8's Pong run, timed as one more training entry
+PONG_KEY = "pong-reupload"  # docs/model.md section 8's Pong run, timed as one more training entry
 PONG_VARIANT = "C5D"
 PONG_FLAGS = ("--game", "pong", "--arch", "reupload", "--layers", "5", "--actions", "reduced",
               "--reward-scale", "10")
@@ -272,7 +272,7 @@ def measure_train(variant: str, seeds: int, steps: int, warmup: int, **kw) -> di
 
 
 def measure_pong(seeds: int, steps: int, warmup: int) -> dict:
-    """SPEC 8's Pong run (experiments.atari --arch reupload --variant C5D --layers 5 --game
+    """model.md §8's Pong run (experiments.atari --arch reupload --variant C5D --layers 5 --game
     pong --protocol freinberger --actions reduced --reward-scale 10): frames/s and the
     hours its 40M frames (10M agent steps) take with `seeds` seeds side by side."""
     row = measure_train(PONG_VARIANT, seeds, steps, warmup, protocol="freinberger",
@@ -286,7 +286,7 @@ def measure_pong(seeds: int, steps: int, warmup: int) -> dict:
 
 
 def train_timing(sizes: Sizes, variant: str) -> Iterator[dict]:
-    """The real Atari training loop's frames/s for one variant (Breakout), or SPEC 8's
+    """The real Atari training loop's frames/s for one variant (Breakout), or docs/model.md §8's
     Pong run (`PONG_KEY`)."""
     if variant == PONG_KEY:
         yield guarded({"item": "train", "variant": PONG_KEY, "game": "pong",

@@ -1,4 +1,4 @@
-"""Flags of the re-uploading hybrid (SPEC 8) and of hyper-parameter grids, shared by the
+"""Flags of the re-uploading hybrid (docs/model.md §8) and of hyper-parameter grids, shared by the
 training CLIs: `--arch reupload --layers 5 --init near-identity --encoder-activation tanh
 --input-scaling --reward-scale 1 10 100 --lr 1e-3 3e-4` (qrl/train/hyper_axis.py)."""
 

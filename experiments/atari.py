@@ -4,7 +4,7 @@ Several seeds train in one process (`--seeds`), vmapped; `--dry-run` builds the 
 prints its parameter counts as one JSON line.  Defaults are the paper's protocol (10M frames,
 5 seeds, replay 1M, batch 32, gamma 0.99, Adam 1e-3 -> 1e-4); `--protocol released` uses the
 authors' released-code values instead.  Runs shorter than 1M frames scale the replay size
-and learning start down (see README).
+and learning start down (docs/model.md section 4).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ from qrl.train.seed_axis import SEED_AXES
 ATARI_OBS = (84, 84, 4)
 PROTOCOLS = {"paper": DDQNConfig.paper, "released": DDQNConfig.released,
              "dopamine": DDQNConfig.dopamine, "freinberger": DDQNConfig.freinberger}
-NO_NOOP_PROTOCOLS = ("freinberger",)  # no no-op starts (SPEC 8)
+NO_NOOP_PROTOCOLS = ("freinberger",)  # no no-op starts (docs/model.md section 8)
 
 
 def buffer_size(text: str) -> int | str:
@@ -83,10 +83,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--protocol", default="paper", choices=list(PROTOCOLS),
                    help="agent hyper-parameters: the paper's, the released code's, "
                         "Dopamine's DQN (RMSProp 2.5e-4, Huber, linear epsilon), or "
-                        "freinberger (SPEC 8's Pong protocol: MSE, Adam, replay 100k, batch "
+                        "freinberger (model.md §8's Pong protocol: MSE, Adam, replay 100k, batch "
                         "64, no no-op starts)")
     p.add_argument("--actions", default="all", choices=["all", "reduced"],
-                   help="reduced: the agent picks among NOOP, RIGHT, LEFT (Pong, SPEC 8)")
+                   help="reduced: the agent picks among NOOP, RIGHT, LEFT (Pong, docs/model.md §8)")
     p.add_argument("--lr", type=positive_float, nargs="+",
                    help="learning rate (default: the protocol's); several values train side "
                         "by side, vmapped with the seeds (constant-rate protocols)")

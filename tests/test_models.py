@@ -282,7 +282,7 @@ REUPLOAD_ROWS = (("C4D", 5), ("C5D", 5), ("C5D", 1), ("C5D", 10), ("C8D", 5), ("
 
 def reupload_counts_lines() -> list[str]:
     """The re-uploading hybrid's section: Breakout (4 actions) and Pong's reduced set (3)."""
-    lines = ['## The re-uploading hybrid (`--arch reupload`, SPEC 8)', "",
+    lines = ['## The re-uploading hybrid (`--arch reupload`, docs/model.md section 8)', "",
              "Nature DQN trunk, Dense(n L), the circuit's 3n(L+1) weights, <Z> of every qubit",
              "then Dense(A) (D) or <Z> of qubits 0..A-1 (Q); `--input-scaling` adds n L",
              "circuit parameters. B: Breakout (4 actions); P3: Pong with `--actions reduced`",
@@ -406,7 +406,7 @@ def test_tfq_sorted_permutes_the_plain_circuits_slots(n):
         assert a.gates == b.gates
         assert b.slots == tuple(tuple(int(column[k]) for k in row) for row in a.slots)
     trainable = np.concatenate([layer.slot_array().ravel() for layer in tfq.layers[1:]])
-    if n >= 10:  # every gate after the encoder is driven by an encoder output (SPEC 3)
+    if n >= 10:  # every gate after the encoder is driven by an encoder output (docs/model.md §3)
         assert trainable.max() < tfq.n_inputs
     else:
         assert trainable.min() < tfq.n_inputs <= trainable.max()

@@ -1,4 +1,4 @@
-"""The re-uploading hybrid's options (SPEC 8): input scaling, near-identity init, the
+"""The re-uploading hybrid's options (docs/model.md §8): input scaling, near-identity init, the
 encoder's last activation, reward scaling, the reduced Pong action set and the Pong
 protocol; each against numbers written out by hand."""
 

@@ -1,4 +1,4 @@
-"""The re-uploading circuit (SPEC 8) against an independent Cirq build, and its gradients."""
+"""The re-uploading circuit (model.md §8) against an independent Cirq build, and its gradients."""
 
 import cirq
 import jax
@@ -11,7 +11,7 @@ from qrl.quantum.compile import final_state
 
 
 def cirq_reuploading(x: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(state, <Z_i> of every qubit) of SPEC 8's circuit, written from the spec in Cirq:
+    """(state, <Z_i> of every qubit) of docs/model.md §8's circuit, written from the spec in Cirq:
     x[l, i] encoding angles, t[l, i, k] variational angles (L + 1 layers of them)."""
     n_layers, n = x.shape
     q = cirq.LineQubit.range(n)

@@ -1,4 +1,4 @@
-"""Finite shots (SPEC section 7): N-shot readouts, the shift rule on shots, the hardware bill."""
+"""Finite shots (docs/model.md §7): N-shot readouts, the shift rule on shots, the hardware bill."""
 
 from __future__ import annotations
 

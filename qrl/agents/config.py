@@ -62,7 +62,7 @@ class DDQNConfig:
     optimizer: OptimizerKind = "adam"  # "rmsprop": centered, decay 0.95 (Dopamine's DQN)
     optimizer_eps: float | None = None  # Adam/RMSProp epsilon (None: optax's default)
     frame_skip: int = 4  # emulator frames per agent step
-    reward_scale: float = 1.0  # rewards multiplied by this before the TD target (SPEC 8)
+    reward_scale: float = 1.0  # rewards multiplied by this before the TD target (docs/model.md §8)
 
     def __post_init__(self) -> None:
         """Reject wrong types, unknown choices and out-of-range numbers with one clear line."""
@@ -148,7 +148,7 @@ class DDQNConfig:
 
     @classmethod
     def freinberger(cls, **overrides) -> DDQNConfig:
-        """Freinberger et al.'s Pong protocol (SPEC 8): plain DQN target, MSE, gamma 0.99,
+        """Freinberger et al.'s Pong protocol (docs/model.md §8): plain DQN target, MSE, gamma 0.99,
         constant Adam (one rate for every layer here), replay 100k, batch 64, an update per
         4 agent steps, 20k random agent steps first, target copied every 2,000 updates,
         epsilon linear 1.0 -> 0.01 over 250k agent steps."""

@@ -1,1 +1,1 @@
-"""Summaries of finished or running run folders (tables for the README)."""
+"""Summaries of finished or running run folders (tables for the docs/results pages)."""

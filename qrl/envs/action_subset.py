@@ -1,6 +1,6 @@
 """A subset of a host env's actions: the agent picks index j, the env executes actions[j].
 
-Freinberger et al.'s Pong runs (SPEC 8) use {NOOP, RIGHT, LEFT}: in ale-py's minimal Pong
+Freinberger et al.'s Pong runs (docs/model.md §8) use {NOOP, RIGHT, LEFT}: in ale-py's minimal Pong
 set ['NOOP', 'FIRE', 'RIGHT', 'LEFT', 'RIGHTFIRE', 'LEFTFIRE'] the indices 0, 2, 3.
 """
 

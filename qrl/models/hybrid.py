@@ -11,13 +11,13 @@ import numpy as np
 
 from qrl.quantum.circuit import Circuit
 
-NEAR_IDENTITY_STD = 0.01 * np.pi  # SPEC 8: circuit weights N(0, (0.01 pi)^2)
+NEAR_IDENTITY_STD = 0.01 * np.pi  # docs/model.md section 8: circuit weights N(0, (0.01 pi)^2)
 
 
 def circuit_weight_init(circuit: Circuit, identity: bool = False,
                         near_identity: bool = False) -> Callable:
     """uniform(0, 2pi) weights (the released code); identity blocks tie and zero some;
-    `near_identity`: N(0, (0.01 pi)^2) instead (SPEC 8)."""
+    `near_identity`: N(0, (0.01 pi)^2) instead (docs/model.md section 8)."""
     ties = np.asarray(circuit.ties, dtype=np.int32).reshape(-1, 2)
     zeros = np.asarray(circuit.zero_weights, dtype=np.int32)
 

@@ -29,7 +29,7 @@ class ModelConfig:
     """Everything that defines a Q-network (part of a run's config)."""
 
     variant: str = "D5Q"
-    arch: str = "paper"               # "paper" | "released" (SPEC 3) | "reupload" (SPEC 8)
+    arch: str = "paper"               # "paper" | "released" | "reupload" (docs/model.md)
     qubits: int | None = None         # overrides the variant name's qubit count
     diff: str = "adjoint"             # "adjoint" | "parameter_shift" | "backprop"
     symbol_order: str = "circuit"     # "circuit" | "tfq_sorted" (released only)
@@ -140,7 +140,7 @@ CIRCUIT_INITS = ("auto", "uniform", "near-identity")
 
 
 def check_reupload_options(config: ModelConfig) -> None:
-    """One-line ConfigErrors for the re-uploading hybrid's options (SPEC 8)."""
+    """One-line ConfigErrors for the re-uploading hybrid's options (docs/model.md section 8)."""
     if config.init not in CIRCUIT_INITS:
         raise ConfigError(f"unknown --init {config.init!r}; valid: {', '.join(CIRCUIT_INITS)}")
     if config.encoder_activation not in ENCODER_ACTIVATIONS:

@@ -1,4 +1,4 @@
-"""The re-uploading hybrid's encoder (SPEC 8): the environment's trunk, then Dense(n L) with a
+"""The re-uploading hybrid's encoder (model.md §8): the environment's trunk, then Dense(n L) with a
 last activation (linear | tanh | relu) giving the encoding angles x[l, i] (output l*n + i).
 
 - vector (CartPole):  Dense(16, relu), Dense(16, relu), Dense(n L)

@@ -1,4 +1,4 @@
-"""What a run's training would cost on quantum hardware (SPEC section 7): circuit executions
+"""What a run's training would cost on quantum hardware (docs/model.md §7): circuit executions
 and shots per update and in total, from the compiled circuit and the run's own counts.
 
 Per update: batch x the forwards the update needs (online on s; target on s'; online on s'

@@ -1,4 +1,4 @@
-"""The paper's blocks (SPEC section 2): HEA layer, two-qubit unitary, QCNN layer, pooling."""
+"""The paper's blocks (docs/model.md §2): HEA layer, two-qubit unitary, QCNN layer, pooling."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The architectures: SPEC section 3's "paper" (the default) and "released" (TFQ code), and
+"""The architectures: docs/model.md section 3's "paper" (the default) and "released" (TFQ code), and
 docs/model.md section 8's "reupload" (built in circuit/reuploading.py)."""
 
 from __future__ import annotations

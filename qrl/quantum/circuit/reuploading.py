@@ -1,4 +1,4 @@
-"""The re-uploading circuit of SPEC section 8 (Freinberger et al. 2024; Skolik et al. 2022).
+"""The re-uploading circuit of docs/model.md §8 (Freinberger et al. 2024; Skolik et al. 2022).
 
 On n qubits with L layers: for l = 0..L-1, RX, RY, RZ(t[l, i, 0..2]) on every qubit i, a CZ
 ring (CZ(i, i+1) for i < n-1, then CZ(0, n-1) unless n = 2) and RX(x[l, i]) on every qubit;
@@ -37,7 +37,7 @@ def entangle_and_encode(n: int) -> Block:
 
 def reuploading_circuit(n_qubits: int, n_layers: int, n_actions: int,
                         output: str = "D") -> Circuit:
-    """The circuit of SPEC 8; `output` "D" reads <Z> of every qubit, "Q" of qubits 0..A-1."""
+    """The circuit of model.md §8; `output` "D" reads <Z> of every qubit, "Q" of qubits 0..A-1."""
     lo, hi = REUPLOAD_QUBIT_RANGE
     if not lo <= n_qubits <= hi:
         raise ValueError(f"the re-uploading circuit takes {lo}..{hi} qubits, got {n_qubits}")

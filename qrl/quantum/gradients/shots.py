@@ -1,4 +1,4 @@
-"""Finite-shot readouts (SPEC section 7): each circuit execution draws N bitstrings.
+"""Finite-shot readouts (docs/model.md section 7): each circuit execution draws N bitstrings.
 
 What is sampled and what stays exact:
 - exact: the statevector of every circuit executed (its probabilities |psi_k|^2), and all
@@ -7,7 +7,7 @@ What is sampled and what stays exact:
   states with probabilities |psi_k|^2; each readout (<Z_i>, <Z_i Z_j>) is the mean of its
   +-1 eigenvalue over the same N bitstrings, so the readouts of one execution share their
   shots (their errors are correlated);
-- gradients: the parameter-shift rule (SPEC section 5), each shifted circuit its own
+- gradients: the parameter-shift rule (docs/model.md section 5), each shifted circuit its own
   execution with its own N shots: one shifted pair per gate-parameter occurrence (encoding
   angles and weights alike; a weight used by several gates gets one pair per gate). A shifted
   execution's estimate enters the gradient only through its readouts' inner product with
