@@ -2,7 +2,8 @@
 
 `jax.random` draws over a 4-D shape (a conv kernel) take XLA CPU ~4-5 s each to compile,
 against ~0.4-0.6 s for the same number of values drawn flat (this project's 2-core CPU, jax
-0.10): a Nature-CNN init compiled in 12.6 s, 3.5 s drawn flat (measured with benchmarks/init_compile.py, since removed: git keeps it).
+0.10): a Nature-CNN init compiled in 12.6 s, 3.5 s drawn flat (measured by
+benchmarks/init_compile.py, since removed; git keeps it).
 Threefry numbers its values in row-major order, so a flat draw reshaped is the same array,
 bit for bit; only the compile changes.
 """
