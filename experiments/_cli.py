@@ -150,6 +150,15 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescript
             return action.help
         return super()._get_help_string(action)
 
+    def _expand_help(self, action: argparse.Action) -> str:
+        """A one-value list default (`--lr`'s, which takes several values) shows as the value."""
+        default = action.default
+        if isinstance(default, list) and len(default) == 1:
+            action = argparse.Action(action.option_strings, action.dest, default=default[0],
+                                     help=action.help, choices=action.choices,
+                                     metavar=action.metavar, nargs=action.nargs)
+        return super()._expand_help(action)
+
 
 RESUME_NOTE = ("--resume R continues the run saved in R/config.json; flags that would change "
                "it are refused (edit R/config.json instead: the edit is applied and recorded)")

@@ -93,7 +93,7 @@ def test_updates_are_counted_once_and_fps_is_set_from_the_first_record(full_run)
 def test_restarts_without_a_checkpoint_start_the_records_afresh(full_run, tmp_path):
     """kill -9 before the first checkpoint, then --resume: the records start again (not
     appended after the old ones); a fresh run into a folder holding old metrics but no
-    config.json likewise."""
+    config.json is refused, its records left as they were."""
     cfg, out, _ = full_run
     cut = tmp_path / "cut"
     (cut / "metrics").mkdir(parents=True)
@@ -106,8 +106,9 @@ def test_restarts_without_a_checkpoint_start_the_records_afresh(full_run, tmp_pa
     assert records(cut) == records(out)
     stale = tmp_path / "stale"
     shutil.copytree(out / "metrics", stale / "metrics")
-    run(cfg, stale)
-    assert records(stale) == records(out)
+    with pytest.raises(ConfigError, match="holds metrics of an earlier run but no config.json"):
+        run(cfg, stale)  # refused rather than mixed with the old records
+    assert records(stale) == records(out) and not (stale / "config.json").exists()
 
 
 def _flip(path: Path) -> None:
@@ -155,8 +156,8 @@ def test_keep_good_judges_by_hand_numbers():
     assert guard.why_not(Health(3.0, 0.5)) is None
     guard.keep(Health(3.0, 0.5))
     assert guard.min_loss == 0.5
-    assert guard.why_not(Health(1_999.0, 0.5)) is None
-    assert "parameter norm" in guard.why_not(Health(2_001.0, 0.5))
+    assert guard.why_not(Health(19_999.0, 0.5)) is None
+    assert "parameter norm" in guard.why_not(Health(20_001.0, 0.5))
     assert guard.why_not(Health(3.0, 0.5e6)) is None
     assert "TD loss" in guard.why_not(Health(3.0, 0.6e6))
     assert "not finite" in guard.why_not(Health(math.inf, 0.5))
@@ -197,7 +198,7 @@ def test_the_nan_stop_keeps_no_ruined_checkpoint(tmp_path, capsys):
 
 
 def test_a_nan_stop_before_any_checkpoint_says_so(tmp_path):
-    agent = dataclasses.replace(AGENT, lr_start=float("inf"), learning_starts=20)
+    agent = dataclasses.replace(AGENT, lr_start=1e30, learning_starts=20)
     cfg = config(agent=agent, checkpoint_every_chunks=1000, eval_every_frames=0)
     with pytest.raises(Diverged, match="no checkpoint was kept"):
         run(cfg, tmp_path / "r")

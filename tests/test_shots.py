@@ -117,7 +117,8 @@ def test_bad_shot_counts_are_config_errors():
 
 
 def test_minatar_cli_passes_shots_to_the_run_config(monkeypatch, tmp_path):
-    """`experiments.minatar --shots N` reaches the model config (and left out stays exact)."""
+    """`experiments.minatar --shots N` reaches the model config with the shift rule as its
+    gradient (and left out stays exact, adjoint)."""
     import sys
 
     import qrl.train.runner as runner
@@ -125,13 +126,15 @@ def test_minatar_cli_passes_shots_to_the_run_config(monkeypatch, tmp_path):
     from experiments._cli import guarded
 
     seen = []
-    monkeypatch.setattr(runner, "run", lambda config, out, resume=False: seen.append(
+    monkeypatch.setattr(runner, "run", lambda config, out, resume=False, **kw: seen.append(
         config) or {"finished": True})
     for argv, want in ((["--shots", "250"], 250), ([], None)):
         monkeypatch.setattr(sys, "argv", ["minatar", *argv, "--out", str(tmp_path / "m")])
         with pytest.raises(SystemExit) as done:
             guarded(minatar.main)
         assert done.value.code == 0 and seen[-1].model.shots == want
+        # --diff left out: the shift rule with shots (the registry refuses adjoint there)
+        assert seen[-1].model.diff == ("parameter_shift" if want else "adjoint")
 
 
 def tiny_network(shots: int | None):

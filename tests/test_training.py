@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from qrl.agents.config import DDQNConfig
-from qrl.models.qnetwork import ModelConfig
+from qrl.models.qnetwork import ModelConfig, resolve_model
 from qrl.train.checkpoint import Checkpoints
 from qrl.train.config import EnvConfig, RunConfig
 from qrl.train.control import Diverged, Interrupted
@@ -68,7 +68,7 @@ def test_cartpole_run_writes_metrics_and_resumes_exactly(tmp_path):
     seed1 = [r["episode_return"] for k, r in rows if k == 1 and r["kind"] == "train"]
     assert seed0 != seed1
     saved = RunConfig.load(tmp_path / "full")
-    assert saved == config
+    assert saved == dataclasses.replace(config, model=resolve_model(config.model))  # as ran
 
 
 @pytest.mark.slow
@@ -319,6 +319,7 @@ def test_metrics_reach_the_file_while_the_run_goes_on(tmp_path):
     from qrl.train.logger import RunLogger
 
     for flush_s, visible in ((0.0, 1), (1e9, 0)):
+        (tmp_path / str(flush_s)).mkdir()  # the run folder exists (the runner makes it)
         logger = RunLogger(tmp_path / str(flush_s), 1, tensorboard=False, flush_s=flush_s)
         logger.log(0, {"kind": "train", "frames": 10, "episode_return": 1.0})
         path = tmp_path / str(flush_s) / "metrics" / "seed0.jsonl"

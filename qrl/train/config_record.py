@@ -80,7 +80,7 @@ def hand_edits(out: Path, config: RunConfig) -> dict[str, tuple[Any, Any]]:
     last = last_record(out)
     if last is None or last.get("sha256") == file_sha256(Path(out) / "config.json"):
         return {}
-    edits = changes(last["config"], config.to_dict())
+    edits = changes(last["config"], json.loads(json.dumps(config.to_dict())))  # as saved
     frozen = [k for k in edits if any(k == f or (f.endswith(".") and k.startswith(f))
                                       for f in FROZEN)]
     if frozen:

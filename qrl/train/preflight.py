@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from qrl.errors import ConfigError
 from qrl.train.config import RunConfig
 from qrl.train.memory import FIT_FRACTION, available_bytes
@@ -62,6 +64,13 @@ def preflight(config: RunConfig) -> None:
     nothing is written."""
     config.check()
     shape, actions, dtype = env_spec(config)
+    # first a floor of the replay alone (one frame per stored step), before the network is
+    # built: an absurd --buffer-size is refused before any engine compiles
+    frame = math.prod(shape[:-1] if config.env.backend == "atari" else shape)
+    floor = config.agent.buffer_size * frame * np.dtype(dtype).itemsize
+    check_memory(config.pairs * floor, available_bytes(),
+                 f"the replay buffers alone ({config.pairs} seeds, "
+                 f"{config.agent.buffer_size:,} per seed)")
     need = config.pairs * state_bytes(config, shape, actions, dtype)
     check_memory(need, available_bytes(),
                  f"the agents' states ({config.pairs} seeds, replay "
