@@ -1,7 +1,7 @@
 """Rerun the CPU-sized headline rows from the current commit and rewrite their tables in
 docs/results/ (`make results`).
 
-    python -m experiments.results                      # all rows, ~10 minutes on 2 cores
+    python -m experiments.results                      # all rows, ~6.5 minutes on 2 cores
     python -m experiments.results --only cartpole      # one table's rows (or a row key)
     python -m experiments.results --quick              # tiny budgets, pages in a temp copy
 

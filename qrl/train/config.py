@@ -45,7 +45,8 @@ class EnvConfig:
         check_types(self, "env")
 
 
-ATARI_ONLY = ("sticky", "clip_reward", "atari_env", "episodic_life", "serve")
+ATARI_ONLY = ("sticky", "clip_reward", "atari_env", "episodic_life", "serve", "actions",
+              "noop_max")
 """EnvConfig fields only an Atari run reads."""
 
 
