@@ -274,3 +274,22 @@ def test_kill_9_at_random_moments_resumes_to_the_same_records(tmp_path):
         assert records(out) == records(ref)
         assert json.loads((out / "results.json").read_text())["final_eval_return"] == \
             json.loads((ref / "results.json").read_text())["final_eval_return"]
+
+
+def test_a_damaged_checkpoint_is_refused_before_the_run_says_anything(full_run, tmp_path,
+                                                                       capsys):
+    """The CLI's resume verifies the checkpoint before it prints the config: the refusal is
+    the only line (planted: verify after the announcement -> the config line comes first)."""
+    from experiments._cli import start_run
+
+    cfg, out, _ = full_run
+    part = tmp_path / "part"
+    shutil.copytree(out, part)
+    (part / "results.json").unlink()
+    newest = Checkpoints(part / "checkpoints").steps()[-1]
+    step_dir = part / "checkpoints" / str(newest)
+    _flip(max((p for p in step_dir.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size))
+    capsys.readouterr()
+    with pytest.raises(ConfigError, match=f"checkpoint {newest} "):
+        start_run(cfg, part, resume=True)
+    assert capsys.readouterr().err == ""

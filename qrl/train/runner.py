@@ -97,6 +97,23 @@ def remove_created(out: Path, top: Path | None, before: set[str]) -> None:
             path.unlink(missing_ok=True)
 
 
+def check_checkpoint(out: Path, from_step: int | None) -> None:
+    """On resume, the checkpoint to be restored verified against its checksums before the
+    run says anything (damage is the restore's one ConfigError line, naming the fallback)."""
+    folder = out / "checkpoints"
+    if folder.is_symlink() or not folder.is_dir():
+        return  # the driver refuses a link, and starts afresh without checkpoints
+    from qrl.train.checkpoint import Checkpoints
+
+    ckpt = Checkpoints(folder)
+    try:
+        step = ckpt.latest() if from_step is None else from_step
+        if step is not None and step in ckpt.steps():
+            ckpt.verify(step)
+    finally:
+        ckpt.close()
+
+
 def start(config: RunConfig, out: Path, resume: bool,
           resolved: dict[str, Any] | None) -> None:
     """Save (fresh) or re-check (resume) the config and record it in the folder's history."""
@@ -128,6 +145,8 @@ def run(config: RunConfig, out: Path, resume: bool = False, checked: bool = Fals
     lock = RunLock(out)
     try:
         lock.acquire()
+        if resume:
+            check_checkpoint(out, kwargs.get("from_step"))
         start(config, out, resume, resolved())
         if announce is not None:
             announce()
