@@ -125,8 +125,8 @@ def once_per_step(episodes: list[Episode]) -> list[dict[str, float | None]]:
 
 
 def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
-          stop_after_steps: int | None = None, from_step: int | None = None
-          ) -> dict[str, Any]:
+          stop_after_steps: int | None = None, from_step: int | None = None,
+          verified_step: int | None = None) -> dict[str, Any]:
     """Run (or resume) `stepper` into `out` per `config`; returns results.json's content.
     A resume continues from checkpoint `from_step` if given (else the newest); without a
     checkpoint it starts again and its records with it."""
@@ -144,7 +144,8 @@ def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
             raise ConfigError(f"--from-step {from_step}: no such checkpoint in {out} "
                               f"(saved: {saved})")
         if step is not None:
-            ckpt.verify(step)
+            if step != verified_step:  # the runner checks it before the run says anything
+                ckpt.verify(step)
             newer = [s for s in ckpt.steps() if s > step]
             # restore into shapes only, and let the fresh state go first: a resumed Atari
             # run held three copies of its buffer (13.3 GB peak for a 5.3 GB one, OOM)

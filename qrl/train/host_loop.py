@@ -213,10 +213,12 @@ class HostStepper:
 
 def train_host(config: RunConfig, out: Path, resume: bool = False,
                stop_after_steps: int | None = None,
-               from_step: int | None = None) -> dict[str, Any]:
+               from_step: int | None = None,
+              verified_step: int | None = None) -> dict[str, Any]:
     """Run (or resume) an Atari / gymnasium run into `out`; returns results.json's content."""
     stepper = HostStepper(config)
     try:
-        return drive(config, out, stepper, resume, stop_after_steps, from_step)
+        return drive(config, out, stepper, resume, stop_after_steps, from_step,
+                     verified_step)
     finally:
         stepper.close()

@@ -163,8 +163,10 @@ def _episodes(outs: dict, step: int, n: int) -> list[Episode]:
 def train_jax(config: RunConfig, out: Path, resume: bool = False,
               stop_after_steps: int | None = None,
               stop_after_chunks: int | None = None,
-              from_step: int | None = None) -> dict[str, Any]:
+              from_step: int | None = None,
+              verified_step: int | None = None) -> dict[str, Any]:
     """Run (or resume) a JAX-env training run into `out`; returns results.json's content."""
     if stop_after_chunks is not None:
         stop_after_steps = stop_after_chunks * config.chunk_steps
-    return drive(config, out, JaxStepper(config), resume, stop_after_steps, from_step)
+    return drive(config, out, JaxStepper(config), resume, stop_after_steps, from_step,
+                 verified_step)

@@ -97,19 +97,22 @@ def remove_created(out: Path, top: Path | None, before: set[str]) -> None:
             path.unlink(missing_ok=True)
 
 
-def check_checkpoint(out: Path, from_step: int | None) -> None:
+def check_checkpoint(out: Path, from_step: int | None) -> int | None:
     """On resume, the checkpoint to be restored verified against its checksums before the
-    run says anything (damage is the restore's one ConfigError line, naming the fallback)."""
+    run says anything (damage is the restore's one ConfigError line, naming the fallback);
+    the step verified (the driver does not hash it again), None if none was."""
     folder = out / "checkpoints"
     if folder.is_symlink() or not folder.is_dir():
-        return  # the driver refuses a link, and starts afresh without checkpoints
+        return None  # the driver refuses a link, and starts afresh without checkpoints
     from qrl.train.checkpoint import Checkpoints
 
     ckpt = Checkpoints(folder)
     try:
         step = ckpt.latest() if from_step is None else from_step
-        if step is not None and step in ckpt.steps():
-            ckpt.verify(step)
+        if step is None or step not in ckpt.steps():
+            return None
+        ckpt.verify(step)
+        return step
     finally:
         ckpt.close()
 
@@ -146,7 +149,7 @@ def run(config: RunConfig, out: Path, resume: bool = False, checked: bool = Fals
     try:
         lock.acquire()
         if resume:
-            check_checkpoint(out, kwargs.get("from_step"))
+            kwargs["verified_step"] = check_checkpoint(out, kwargs.get("from_step"))
         start(config, out, resume, resolved())
         if announce is not None:
             announce()

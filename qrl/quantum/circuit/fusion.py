@@ -88,16 +88,20 @@ class FusedLayer:
     def n_ops(self) -> int:
         return len(self.qubits)
 
-    def op_matrices(self, angles: jnp.ndarray, dtype) -> jnp.ndarray:
-        """All ops' matrices [O, 4, 4] from the layer's parametric angles."""
+    def member_matrices(self, angles: jnp.ndarray, dtype) -> jnp.ndarray:
+        """Each op's member gate matrices [O, K, 4, 4] (member 0 applied first; identity
+        padding) from the layer's parametric angles."""
         theta = angles[self.angle_index] if angles.shape[0] else jnp.zeros(
             self.a.shape, angles.dtype)
         gen = jnp.asarray(self.generator, dtype)
         eye = jnp.eye(4, dtype=dtype)
         mats = jnp.where(self.constant[:, None, None], gen,
                          pauli_gates(theta, self.a, self.b, self.generator, dtype))
-        mats = jnp.concatenate([mats, eye[None]], axis=0)
-        sel = mats[self.members]  # [O, K, 4, 4], member 0 applied first
+        return jnp.concatenate([mats, eye[None]], axis=0)[self.members]
+
+    def op_matrices(self, angles: jnp.ndarray, dtype) -> jnp.ndarray:
+        """All ops' matrices [O, 4, 4] from the layer's parametric angles."""
+        sel = self.member_matrices(angles, dtype)
         while sel.shape[1] > 1:
             sel = jnp.matmul(sel[:, 1::2], sel[:, 0::2], precision=HIGHEST)
         return sel[:, 0]

@@ -16,7 +16,6 @@ import jax
 import jax.numpy as jnp
 
 from qrl.quantum.circuit.fusion import FusedLayer
-from qrl.quantum.circuit.gates import pauli_gates
 from qrl.quantum.engines.qubitwise import mul2
 from qrl.quantum.plan import LayerPlan
 from qrl.quantum.precision import HIGHEST
@@ -63,13 +62,7 @@ def make_moment_plan(layers: tuple[LayerPlan, ...], n_qubits: int) -> MomentPlan
 
 def op_matrices(fused: FusedLayer, angles: jnp.ndarray, dtype) -> jnp.ndarray:
     """fusion.FusedLayer.op_matrices with elementwise 4x4 products (no tiny dots)."""
-    theta = angles[fused.angle_index] if angles.shape[0] else jnp.zeros(
-        fused.a.shape, angles.dtype)
-    gen = jnp.asarray(fused.generator, dtype)
-    eye = jnp.eye(4, dtype=dtype)
-    mats = jnp.where(fused.constant[:, None, None], gen,
-                     pauli_gates(theta, fused.a, fused.b, fused.generator, dtype))
-    sel = jnp.concatenate([mats, eye[None]], axis=0)[fused.members]  # member 0 first
+    sel = fused.member_matrices(angles, dtype)  # member 0 first
     while sel.shape[1] > 1:
         sel = mul2(sel[:, 1::2], sel[:, 0::2])
     return sel[:, 0]
