@@ -31,6 +31,7 @@ from experiments._cli import (
 from experiments._reupload import add_reupload_flags, grid_options, model_options
 from qrl.agents.config import DDQNConfig
 from qrl.errors import ConfigError
+from qrl.models.classical import VECTOR_NETWORKS
 from qrl.models.qnetwork import ModelConfig
 from qrl.models.variants import parse_variant
 from qrl.quantum import ARCHITECTURES
@@ -50,7 +51,8 @@ CARTPOLE_AGENT = DDQNConfig(
 def parser() -> argparse.ArgumentParser:
     p = Parser(prog="python -m experiments.cartpole", description=description(__doc__),
                epilog=RESUME_NOTE)
-    p.add_argument("--variant", default="D5D", help="hybrid {D|C}<qubits>{D|Q} or mlp")
+    p.add_argument("--variant", default="D5D",
+                   help="hybrid {D|C}<qubits>{D|Q}, mlp, or mlp-small (the hybrids' trunk)")
     p.add_argument("--arch", default="paper", choices=ARCHITECTURES)
     p.add_argument("--symbol-order", default="circuit", choices=SYMBOL_ORDERS,
                    help="tfq_sorted: the released code's string-sorted symbol binding")
@@ -79,8 +81,9 @@ def parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
     variant = parse_variant(args.variant)
-    if not variant.hybrid and variant.name != "mlp":
-        raise ConfigError(f"CartPole takes hybrid variants or 'mlp', not {variant.name!r}")
+    if not variant.hybrid and variant.name not in VECTOR_NETWORKS:
+        raise ConfigError(f"CartPole takes hybrid variants, 'mlp' or 'mlp-small', "
+                          f"not {variant.name!r}")
     agent = agent_from_args(CARTPOLE_AGENT, args, args.steps)
     config = RunConfig(
         env=EnvConfig(name="CartPole-v1", backend=args.env,

@@ -303,3 +303,18 @@ def test_small_frame_encoders_read_every_pixel(kind, arch):
     sensitivity = jnp.abs(jac).sum(axis=(0, 1, 2, 5))  # per (row, column)
     assert jac.shape == (4, 8, *x.shape)
     assert bool(jnp.all(sensitivity > 0)), np.argwhere(np.asarray(sensitivity) == 0)
+
+
+def test_mlp_small_is_the_hybrids_cartpole_trunk_with_q_values():
+    """mlp-small = the CartPole hybrids' vector trunk (16, 16) with Dense(A) where the
+    hybrid has its circuit's angles: 386 parameters on CartPole, counted by hand."""
+    model = make_classical("mlp-small", (4,), 2)
+    params = model.init(jax.random.key(0), jnp.zeros((1, 4)))
+    kernels = [leaf.shape for leaf in jax.tree_util.tree_leaves(params) if leaf.ndim == 2]
+    assert kernels == [(4, 16), (16, 16), (16, 2)]
+    assert param_count(params) == dense_p(4, 16) + dense_p(16, 16) + dense_p(16, 2) == 386
+    hybrid = make_encoder("vector", "paper", (4,), 72)
+    trunk = hybrid.init(jax.random.key(0), jnp.zeros((1, 4)))
+    assert param_count(trunk) - dense_p(16, 72) == param_count(params) - dense_p(16, 2)
+    with pytest.raises(ValueError, match="flat observation"):
+        make_classical("mlp-small", MINATAR, 4)

@@ -11,6 +11,9 @@ frames scaled to [0, 1], linear output). Built by `make_classical(name, obs_shap
 - classical-small (the paper's O(10^4) MLP, ~1.4e4): AvgPool(4x4, stride 4), Flatten,
   Dense(8, relu), Dense(32, relu), Dense(A) (no pooling on small frames)
 - mlp (flat observations, e.g. CartPole): Dense(64, relu), Dense(64, relu), Dense(A)
+- mlp-small (flat observations, the hybrids' size): the hybrids' vector trunk Dense(16, relu),
+  Dense(16, relu), then Dense(A) Q-values where the hybrid has the circuit's angles (386
+  parameters on CartPole; the hybrids there have 774-1,675)
 - minatar (Young & Tian 2019's MinAtar DQN): Conv(16, 3x3, stride 1), Flatten,
   Dense(128, relu), Dense(A)
 - minatar-small (~1e4 on 10x10 frames, the hybrids' encoder size): the hybrids' small-frame
@@ -28,7 +31,9 @@ import jax
 from qrl.models.encoders import ConvEncoder, DenseEncoder, VectorEncoder, min_frame_side
 from qrl.models.preprocess import frame_shape, is_small_frame
 
-NETWORKS = ("classical", "nature", "classical-small", "mlp", "minatar", "minatar-small")
+NETWORKS = ("classical", "nature", "classical-small", "mlp", "mlp-small", "minatar",
+            "minatar-small")
+VECTOR_NETWORKS = {"mlp": (64, 64), "mlp-small": (16, 16)}  # hidden sizes
 
 _CONVS = {
     "classical": (((32, 8, 4), (64, 4, 2), (128, 3, 1), (128, 3, 1)), (1024, 512)),
@@ -52,10 +57,10 @@ def make_classical(name: str, obs_shape: Sequence[int], n_actions: int,
     if isinstance(n_actions, bool) or not isinstance(n_actions, int) or n_actions < 1:
         raise ValueError(f"n_actions must be a positive int, got {n_actions!r}")
     shape = tuple(int(s) for s in obs_shape)
-    if name == "mlp":
+    if name in VECTOR_NETWORKS:
         if len(shape) != 1:
-            raise ValueError(f"network 'mlp' needs a flat observation shape (d,), got {shape}")
-        return VectorEncoder(n_outputs=n_actions, hidden=(64, 64))
+            raise ValueError(f"network {name!r} needs a flat observation shape (d,), got {shape}")
+        return VectorEncoder(n_outputs=n_actions, hidden=VECTOR_NETWORKS[name])
     if len(shape) != 3:
         raise ValueError(f"network {name!r} needs frames (H, W, C), got {shape}; use 'mlp'")
     frame_shape(shape)
