@@ -2,7 +2,8 @@
 one command per arm, every arm at the same budget and seeds.
 
 CartPole arms train 5 seeds x 100k steps at three learning rates side by side (15 (lr, seed)
-pairs in one process); MinAtar arms 3 seeds x 200k steps at the default rate.
+pairs in one process: 1e-3, 3e-4, 1e-4, and 3e-3, 1e-2, 3e-2 for the "-hi" arms); MinAtar
+arms 3 seeds x 200k steps at the default rate (1e-3).
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 CARTPOLE_LRS = ("1e-3", "3e-4", "1e-4")
-CARTPOLE_GRID = ("--seeds", "5", "--lr", *CARTPOLE_LRS, "--no-tensorboard")
+HIGH_LRS = ("3e-3", "1e-2", "3e-2")  # a second grid for the arms that learned fastest at 1e-3
 MINATAR_STEPS = 200_000
 MINATAR_BUDGET = ("--seeds", "3", "--steps", str(MINATAR_STEPS), "--no-tensorboard")
 MINATAR_GAMES = ("breakout", "space_invaders", "freeway")
@@ -26,6 +27,7 @@ class Arm:
     flags: tuple[str, ...]   # the arm's own flags (the budget is added by `argv`)
     game: str | None = None  # MinAtar game
     size: str = "hybrid"     # "hybrid", "classical-small" (the hybrid's size), "classical"
+    lrs: tuple[str, ...] = CARTPOLE_LRS  # CartPole's learning-rate grid
 
     @property
     def module(self) -> str:
@@ -34,15 +36,18 @@ class Arm:
     def argv(self) -> tuple[str, ...]:
         """The arm's full command line after `python -m <module>` (no --out)."""
         game = ("--game", self.game) if self.game else ()
-        budget = CARTPOLE_GRID if self.env == "cartpole" else MINATAR_BUDGET
+        budget = MINATAR_BUDGET
+        if self.env == "cartpole":
+            budget = ("--seeds", "5", "--lr", *self.lrs, "--no-tensorboard")
         return (*game, *self.flags, *budget)
 
     def command(self) -> str:
         return " ".join(("python -m", self.module, *self.argv()))
 
 
-def _cartpole(name: str, label: str, *flags: str, size: str = "hybrid") -> Arm:
-    return Arm(name, "cartpole", label, flags, size=size)
+def _cartpole(name: str, label: str, *flags: str, size: str = "hybrid",
+              lrs: tuple[str, ...] = CARTPOLE_LRS) -> Arm:
+    return Arm(name, "cartpole", label, flags, size=size, lrs=lrs)
 
 
 REUP = ("--arch", "reupload", "--layers", "5")
@@ -65,6 +70,11 @@ CARTPOLE_ARMS = (
     _cartpole("mlp-small", "classical mlp-small (the hybrids' trunk, 386 parameters)",
               "--variant", "mlp-small", size="classical-small"),
     _cartpole("mlp", "classical mlp (64, 64)", "--variant", "mlp", size="classical"),
+    _cartpole("d5d-hi", "D5D as it is, larger rates", "--variant", "D5D", lrs=HIGH_LRS),
+    _cartpole("d5d-inscale-hi", "D5D + input scaling, larger rates", "--variant", "D5D",
+              "--input-scaling", lrs=HIGH_LRS),
+    _cartpole("reup4-inscale-hi", "re-uploading hybrid, 4 x 5, + input scaling, larger rates",
+              *REUP, "--variant", "D4D", "--input-scaling", lrs=HIGH_LRS),
 )
 
 _MINATAR_VARIANTS = (

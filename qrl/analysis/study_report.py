@@ -23,12 +23,12 @@ from typing import Any
 import numpy as np
 
 from qrl.analysis.learning_table import RANDOM_EPISODES
-from qrl.analysis.study_arms import CARTPOLE_LRS, MINATAR_GAMES, MINATAR_STEPS, Arm
+from qrl.analysis.study_arms import MINATAR_GAMES, MINATAR_STEPS, Arm
 from qrl.errors import ConfigError
 from qrl.train.runs import FINISHED, load_run, number, series
 
 SOLVED = 195.0
-REPS = 20_000  # bootstrap resamples
+REPS = 10_000  # bootstrap resamples
 SEED = 0
 
 
@@ -134,14 +134,14 @@ def _ci(point: float, lo: float, hi: float, digits: int) -> str:
     return f"{point:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
-def cartpole_table(runs: Sequence[ArmRun | tuple[Arm, str]], walls: Mapping[str, float]
-                   ) -> tuple[str, dict[str, np.ndarray], tuple[dict, dict]]:
+def cartpole_table(runs: Sequence[ArmRun | tuple[Arm, str]], walls: Mapping[str, float],
+                   reps: int = REPS) -> tuple[str, dict[str, np.ndarray], tuple[dict, dict]]:
     """The CartPole table (Markdown), the score dict behind it ("arm @ lr" -> scores) and
     its interval estimates."""
     done = [r for r in runs if isinstance(r, ArmRun)]
     score_dict = {f"{r.arm.name} @ {lr}": s[:, None] for r in done
                   for lr, s in r.scores.items()}
-    point, ci = interval_estimates(score_dict) if score_dict else ({}, {})
+    point, ci = interval_estimates(score_dict, reps) if score_dict else ({}, {})
     lines = ["| arm | parameters | lr | seeds at 195 (step) | IQM [95% CI] | mean [95% CI] | "
              "per seed | wall (process / training) |",
              "|---|---:|---|---|---|---|---|---|"]
@@ -151,7 +151,7 @@ def cartpole_table(runs: Sequence[ArmRun | tuple[Arm, str]], walls: Mapping[str,
             lines.append(f"| {arm.label} | | | {why} | | | | |")
             continue
         first = True
-        for lr in [*CARTPOLE_LRS, *(k for k in r.scores if k not in CARTPOLE_LRS)]:
+        for lr in [*r.arm.lrs, *(k for k in r.scores if k not in r.arm.lrs)]:
             if lr not in r.scores:
                 continue
             key = f"{r.arm.name} @ {lr}"
@@ -212,8 +212,8 @@ def minatar_normalised(runs: Sequence[ArmRun]) -> tuple[dict[str, np.ndarray],
     return scores, refs
 
 
-def minatar_tables(runs: Sequence[ArmRun | tuple[Arm, str]], walls: Mapping[str, float]
-                   ) -> tuple[str, dict[str, np.ndarray], tuple[dict, dict]]:
+def minatar_tables(runs: Sequence[ArmRun | tuple[Arm, str]], walls: Mapping[str, float],
+                   reps: int = REPS) -> tuple[str, dict[str, np.ndarray], tuple[dict, dict]]:
     """The per-game table, then the aggregate table (Markdown), the normalised scores and
     their interval estimates."""
     done = [r for r in runs if isinstance(r, ArmRun)]
@@ -235,15 +235,15 @@ def minatar_tables(runs: Sequence[ArmRun | tuple[Arm, str]], walls: Mapping[str,
     scores, refs = minatar_normalised(done)
     if not scores:
         return "\n".join(lines), scores, ({}, {})
-    point, ci = interval_estimates(scores)
+    point, ci = interval_estimates(scores, reps)
     pairs = {k: (scores[k], scores["minatar-small"]) for k in scores
              if k != "minatar-small" and "minatar-small" in scores}
-    p_imp, ci_imp = improvement(pairs) if pairs else ({}, {})
+    p_imp, ci_imp = improvement(pairs, reps) if pairs else ({}, {})
     lines += ["", "| model | normalised IQM [95% CI] | normalised mean [95% CI] | "
               "P(run beats minatar-small) [95% CI] |", "|---|---|---|---|"]
     for key in sorted(scores, key=lambda k: -point[k][0]):
         p, c = point[key], ci[key]
-        imp = (_ci(float(p_imp[key]), float(ci_imp[key][0]), float(ci_imp[key][1]), 2)
+        imp = (_ci(*(float(v) for v in np.ravel([p_imp[key], *np.ravel(ci_imp[key])])), 2)
                if key in p_imp else "-")
         lines.append(f"| {key} | {_ci(p[0], c[0][0], c[1][0], 2)} | "
                      f"{_ci(p[1], c[0][1], c[1][1], 2)} | {imp} |")
