@@ -4,7 +4,8 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-slow test-all lint bench bench-gpu gpu-wheels results clean
+.PHONY: setup demo test test-slow test-all lint bench bench-gpu gpu-wheels results study \
+	study-report clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -40,6 +41,17 @@ bench: $(STAMP)
 # tables in docs/results/ (about 10 minutes on 2 cores; `--quick` for a tiny check).
 results: $(STAMP)
 	$(BIN)/python -m experiments.results $(RESULTS_ARGS)
+
+# The what-makes-it-learn study (docs/results/what-makes-it-learn.md): every arm into
+# $(STUDY_ROOT), restartable (a finished arm is skipped, an interrupted one resumed; two
+# `make study` share the arms); then its tables and figures from the finished arms.
+STUDY_ROOT ?= runs/study
+study: $(STAMP)
+	$(BIN)/python -m experiments.study run --root $(STUDY_ROOT) $(STUDY_ARGS)
+	$(BIN)/python -m experiments.study report --root $(STUDY_ROOT)
+
+study-report: $(STAMP)
+	$(BIN)/python -m experiments.study report --root $(STUDY_ROOT)
 
 # The prepared GPU check (docs/gpu.md): one JSON in $(GPU_OUT), at most 8 minutes on one GPU.
 # It runs with .venv's python where there is one, else python3 (a GPU image's own).

@@ -310,6 +310,10 @@ def write_report(root: Path, arms: Sequence[Arm], page: Path, figures: Path,
               f"episodes; intervals are rliable's stratified-bootstrap 95% CIs "
               f"({REPS:,} resamples).\n\n")
     text = page.read_text()
+    if "<!-- study:commands -->" in text:
+        rows = ["| arm | command |", "|---|---|"]
+        rows += [f"| `{a.name}` | `{a.command()}` |" for a in arms]
+        text = rewrite(text, "commands", "\n".join(rows))
     written = [page]
     figures.mkdir(parents=True, exist_ok=True)
     cart = [r for r in runs if (r.arm if isinstance(r, ArmRun) else r[0]).env == "cartpole"]
