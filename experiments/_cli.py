@@ -221,6 +221,26 @@ def add_agent_flags(p: argparse.ArgumentParser, defaults) -> None:
                    help="transitions per update")
     p.add_argument("--target-period", type=positive, default=defaults.target_period,
                    help="updates between target copies")
+    add_layer_lr_flags(p)
+
+
+LAYER_LR_HELP = {"trunk": "the encoder's layers before its last Dense",
+                 "angles": "the encoder's last Dense (the circuit's encoding angles)",
+                 "circuit": "the circuit's weights (and input/output scales)",
+                 "head": "the Dense layer on the readouts (a classical network: its last)"}
+
+
+def add_layer_lr_flags(p: argparse.ArgumentParser) -> None:
+    """`--lr-trunk/--lr-angles/--lr-circuit/--lr-head`: a rate per layer group
+    (qrl/agents/layer_groups.py; Freinberger et al.'s protocol, docs/model.md section 8)."""
+    for group, what in LAYER_LR_HELP.items():
+        p.add_argument(f"--lr-{group}", type=positive_float,
+                       help=f"learning rate of {what}; left out: --lr")
+
+
+def layer_lrs(args: argparse.Namespace) -> dict[str, float | None]:
+    """The DDQNConfig fields of `add_layer_lr_flags`."""
+    return {f"lr_{g}": getattr(args, f"lr_{g}", None) for g in LAYER_LR_HELP}
 
 
 def add_shots_flag(p: argparse.ArgumentParser) -> None:
@@ -273,7 +293,8 @@ def agent_from_args(defaults, args: argparse.Namespace, total_frames: int):
     agent = dataclasses.replace(defaults, lr_start=args.lr[0], train_freq=args.train_freq,
                                 target_period=args.target_period, loss=args.loss,
                                 batch_size=args.batch_size,
-                                reward_scale=getattr(args, "reward_scale", [1.0])[0])
+                                reward_scale=getattr(args, "reward_scale", [1.0])[0],
+                                **layer_lrs(args))
     if args.lr_end is not None:
         agent = dataclasses.replace(agent, lr_schedule="linear", lr_end=args.lr_end,
                                     lr_decay_frames=total_frames)

@@ -21,11 +21,13 @@ from experiments._cli import (
     add_conv_flag,
     add_diff_flag,
     add_engine_flag,
+    add_layer_lr_flags,
     add_resume_flags,
     add_shots_flag,
     description,
     diff_from_args,
     guarded,
+    layer_lrs,
     nonnegative,
     nonnegative_float,
     positive,
@@ -90,6 +92,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=positive_float, nargs="+",
                    help="learning rate (default: the protocol's); several values train side "
                         "by side, vmapped with the seeds (constant-rate protocols)")
+    add_layer_lr_flags(p)
     p.add_argument("--buffer", type=buffer_size, default="auto",
                    help="replay capacity (frames) per seed, or auto (default): the paper's "
                         "1,000,000 (at most the run's length) where it fits in memory, else "
@@ -154,7 +157,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     agent = PROTOCOLS[args.protocol]()
     if args.lr:
         agent = dataclasses.replace(agent, lr_start=args.lr[0])
-    agent = dataclasses.replace(agent, reward_scale=args.reward_scale[0])
+    agent = dataclasses.replace(agent, reward_scale=args.reward_scale[0], **layer_lrs(args))
     steps = -(-args.frames // (agent.frame_skip * args.envs))
     if args.buffer == "auto":
         wanted = min(agent.buffer_size, max(1_000, steps * args.envs))

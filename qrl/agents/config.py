@@ -63,6 +63,12 @@ class DDQNConfig:
     optimizer_eps: float | None = None  # Adam/RMSProp epsilon (None: optax's default)
     frame_skip: int = 4  # emulator frames per agent step
     reward_scale: float = 1.0  # rewards multiplied by this before the TD target (docs/model.md §8)
+    # Adam/RMSProp rates per layer group (qrl/agents/layer_groups.py); None: lr_start's
+    # schedule. A set one follows the same schedule, scaled by lr_<group> / lr_start.
+    lr_trunk: float | None = None    # the encoder's layers before its last Dense
+    lr_angles: float | None = None   # the encoder's last Dense (the encoding angles)
+    lr_circuit: float | None = None  # circuit weights (and input/output scales)
+    lr_head: float | None = None     # the Dense layer on the readouts (classical: the last)
 
     def __post_init__(self) -> None:
         """Reject wrong types, unknown choices and out-of-range numbers with one clear line."""
@@ -90,6 +96,10 @@ class DDQNConfig:
             raise ConfigError(f"DDQNConfig.max_grad_norm={self.max_grad_norm}; use > 0 or None")
         for name in ("lr_start", "lr_end"):
             in_range(f"agent.{name} (--lr/--lr-end)", getattr(self, name), 0.0, lo_open=True)
+        for name in ("lr_trunk", "lr_angles", "lr_circuit", "lr_head"):
+            if getattr(self, name) is not None:
+                in_range(f"agent.{name} (--{name.replace('_', '-')})", getattr(self, name),
+                         0.0, lo_open=True)
         for name in ("epsilon_start", "epsilon_end", "eval_epsilon"):
             in_range(f"agent.{name}", getattr(self, name), 0.0, 1.0)
         if self.epsilon_schedule == "multiplicative":
@@ -149,7 +159,8 @@ class DDQNConfig:
     @classmethod
     def freinberger(cls, **overrides) -> DDQNConfig:
         """Freinberger et al.'s Pong protocol (docs/model.md §8): plain DQN target, MSE, gamma 0.99,
-        constant Adam (one rate for every layer here), replay 100k, batch 64, an update per
+        constant Adam (a rate per layer group with --lr-trunk/--lr-angles/--lr-circuit/
+        --lr-head), replay 100k, batch 64, an update per
         4 agent steps, 20k random agent steps first, target copied every 2,000 updates,
         epsilon linear 1.0 -> 0.01 over 250k agent steps."""
         values = dict(

@@ -11,6 +11,7 @@ import optax
 from flax import struct
 
 from qrl.agents.config import DDQNConfig
+from qrl.agents.layer_groups import group_rates, scale_by_group
 from qrl.agents.targets import double_q_target, dqn_target, td_loss
 from qrl.agents.transition_buffer import Transition
 
@@ -44,10 +45,13 @@ def make_optimizer(
     """Adam (or centered RMSProp) on the config's lr schedule (frames_per_update defaults to
     train_freq * frame_skip).
 
-    The current learning rate is kept in `opt_state.hyperparams["learning_rate"]`. `traced`
+    `lr_<group>` fields set a rate per layer group (qrl/agents/layer_groups.py). The current
+    (base) learning rate is kept in `opt_state.hyperparams["learning_rate"]`. `traced`
     (a hyper-parameter grid, qrl/train/hyper_axis.py): the state also holds "reward_scale",
     and a constant learning rate is a state value, so each seed of the axis has its own.
     """
+
+    rates = group_rates(config)
 
     def build(learning_rate: float) -> optax.GradientTransformation:
         eps = {} if config.optimizer_eps is None else {"eps": config.optimizer_eps}
@@ -55,6 +59,8 @@ def make_optimizer(
             opt = optax.rmsprop(learning_rate, decay=0.95, centered=True, **eps)
         else:
             opt = optax.adam(learning_rate, **eps)
+        if rates:  # a rate per layer group: each group's step scaled by its rate / lr_start
+            opt = optax.chain(opt, scale_by_group(rates, config.lr_start))
         if config.max_grad_norm is None:
             return opt
         return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), opt)

@@ -16,6 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from qrl.agents.config import DDQNConfig
+from qrl.agents.layer_groups import GROUPS as LAYER_GROUPS
+from qrl.agents.layer_groups import group_rates
 from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig
 from qrl.train.seed_axis import SEED_AXES
@@ -60,6 +62,7 @@ def unused_agent_fields(agent: DDQNConfig) -> tuple[str, ...]:
         unused.append("tau")
     if agent.target_update == "soft":
         unused.append("target_period")
+    unused += [f"lr_{g}" for g in LAYER_GROUPS if getattr(agent, f"lr_{g}") is None]
     return tuple(unused)
 
 
@@ -221,6 +224,9 @@ class RunConfig:
         if self.seed_axis not in SEED_AXES:
             raise ConfigError(f"unknown --seed-axis {self.seed_axis!r}; valid: "
                              f"{', '.join(SEED_AXES)}")
+        if self.grid_lr and group_rates(self.agent):
+            raise ConfigError("per-layer rates (--lr-trunk/--lr-angles/--lr-circuit/--lr-head) "
+                              "take one --lr; give one value or drop them")
         if self.grid_lr and self.agent.lr_schedule != "constant":
             raise ConfigError("several --lr values train with constant learning rates; "
                               "drop --lr-end (or give one --lr)")
