@@ -73,8 +73,6 @@ CARTPOLE_ARMS = (
     _cartpole("d5d-hi", "D5D as it is, larger rates", "--variant", "D5D", lrs=HIGH_LRS),
     _cartpole("d5d-inscale-hi", "D5D + input scaling, larger rates", "--variant", "D5D",
               "--input-scaling", lrs=HIGH_LRS),
-    _cartpole("reup4-inscale-hi", "re-uploading hybrid, 4 x 5, + input scaling, larger rates",
-              *REUP, "--variant", "D4D", "--input-scaling", lrs=HIGH_LRS),
 )
 
 _MINATAR_VARIANTS = (
