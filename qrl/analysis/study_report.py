@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from qrl.analysis.learning_table import RANDOM_EPISODES
+from qrl.analysis.learning_table import RANDOM_EPISODES, trailing_mean
 from qrl.analysis.study_arms import MINATAR_GAMES, MINATAR_STEPS, Arm
 from qrl.errors import ConfigError
 from qrl.train.runs import FINISHED, load_run, number, series
@@ -30,6 +30,8 @@ from qrl.train.runs import FINISHED, load_run, number, series
 SOLVED = 195.0
 REPS = 10_000  # bootstrap resamples
 SEED = 0
+CURVE_POINTS = 20  # marks along a run at which the learning curves are read
+CURVE_ARMS = ("d5d", "d5q", "d5d-inscale", "reup4", "reup5", "mlp-small", "mlp")
 
 
 @dataclass(frozen=True)
@@ -43,6 +45,8 @@ class ArmRun:
     wall_s: float | None                   # the training's own wall (results.json)
     commit: str | None
     params: int | None
+    marks: np.ndarray | None = None        # env steps per seed at which `curves` are read
+    curves: dict[str, np.ndarray] | None = None  # lr -> (seeds, marks) last-100 means
 
 
 def _lr_text(lr: float) -> str:
@@ -72,11 +76,17 @@ def load_arm(root: Path, arm: Arm, count_params: bool = True) -> ArmRun | str:
         return "results.json does not match its grid"
     scores: dict[str, list[float]] = {}
     solved_at: dict[str, list[float | None]] = {}
-    for pair, value, at in zip(grid, last100, solved, strict=True):
+    curves: dict[str, list[list[float]]] = {}
+    target = run.target_frames or run.frames
+    marks = np.linspace(target / CURVE_POINTS, target, CURVE_POINTS)
+    for k, (pair, value, at) in enumerate(zip(grid, last100, solved, strict=True)):
         lr = number(pair.get("lr")) if isinstance(pair, dict) else None
         key = _lr_text(lr) if lr else "default"
         scores.setdefault(key, []).append(float(value))
         solved_at.setdefault(key, []).append(at)
+        frames, returns = (np.asarray(x) for x in series(run.metrics.get(k, [])))
+        curve = [trailing_mean(frames, returns, m, reached=target) for m in marks]
+        curves.setdefault(key, []).append([np.nan if c is None else c for c in curve])
     firsts = [series(recs)[1][:RANDOM_EPISODES] for recs in run.metrics.values()]
     firsts = [float(np.mean(f)) for f in firsts if len(f)]
     params = None
@@ -88,7 +98,8 @@ def load_arm(root: Path, arm: Arm, count_params: bool = True) -> ArmRun | str:
     return ArmRun(arm, {k: np.asarray(v) for k, v in scores.items()}, solved_at,
                   float(np.mean(firsts)) if firsts else None, number(results.get("wall_s")),
                   str(resolved.get("commit"))[:7] if isinstance(resolved, dict)
-                  and resolved.get("commit") else None, params)
+                  and resolved.get("commit") else None, params, marks,
+                  {k: np.asarray(v) for k, v in curves.items()})
 
 
 def interval_estimates(score_dict: Mapping[str, np.ndarray], reps: int = REPS
@@ -287,6 +298,41 @@ def _figure_profiles(score_dict: Mapping[str, np.ndarray], taus: np.ndarray, pat
     plt.close(fig)
 
 
+def _figure_curves(runs: Sequence[ArmRun], path: Path, reps: int = 2_000) -> None:
+    """IQM over seeds of the last-100 mean against env steps, each arm at its best lr, with
+    stratified-bootstrap 95% bands (rliable)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from rliable import library as rly
+    from rliable import metrics
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for r in runs:
+        lr = best_lr(r)
+        curve = r.curves[lr]
+        ok = ~np.isnan(curve).any(axis=0)
+        data = {"x": curve[:, None, ok]}
+
+        def iqm_per_mark(x: np.ndarray) -> np.ndarray:
+            return np.array([metrics.aggregate_iqm(x[..., t]) for t in range(x.shape[-1])])
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            point, ci = rly.get_interval_estimates(data, iqm_per_mark, reps=reps,
+                                                   random_state=np.random.RandomState(SEED))
+        steps = r.marks[ok] / 1000
+        ax.plot(steps, point["x"], label=f"{r.arm.name} @ {lr}")
+        ax.fill_between(steps, ci["x"][0], ci["x"][1], alpha=0.15)
+    ax.axhline(SOLVED, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("env steps per seed (thousands)")
+    ax.set_ylabel("IQM of the last-100 return (5 seeds)")
+    ax.legend(fontsize=7)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
 def rewrite(text: str, name: str, block: str) -> str:
     """`text` with the span between `<!-- study:NAME -->` and `<!-- /study:NAME -->`
     replaced by `block` (ConfigError unless exactly one such pair)."""
@@ -330,6 +376,11 @@ def write_report(root: Path, arms: Sequence[Arm], page: Path, figures: Path,
             _figure_profiles(best, np.linspace(0, 500, 101), out2,
                              r"last-100 return $\tau$ (each arm at its best lr)")
             written += [out, out2]
+            shown = [r for r in cart if isinstance(r, ArmRun) and r.arm.name in CURVE_ARMS]
+            if shown:
+                out3 = figures / "what-makes-it-learn-cartpole-curves.png"
+                _figure_curves(shown, out3)
+                written.append(out3)
     if mini:
         table, scores, estimates = minatar_tables(mini, walls)
         text = rewrite(text, "minatar", header + table)
