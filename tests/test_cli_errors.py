@@ -44,7 +44,7 @@ BAD = [
     (atari, ["--checkpoint-minutes", "nan"], "finite number >= 0"),
     (atari, ["--sticky", "1.5"], "probability"),
     (cartpole, ["--variant", "D3D"], "qubits must be in 4..16"),
-    (cartpole, ["--variant", "nature"], "hybrid variants or 'mlp'"),
+    (cartpole, ["--variant", "nature"], "hybrid variants, 'mlp' or 'mlp-small'"),
     (cartpole, ["--eval-every", "-1"], "integer >= 0"),
     (cartpole, ["--seed", "-1"], "integer >= 0"),
     (cartpole, ["--seed", str(2**31)], "31-bit PRNG"),

@@ -327,6 +327,7 @@ def test_a_signal_stops_the_sweep_and_its_running_job(tmp_path, capsys):
     template = f"{shlex.quote(sys.executable)} {shlex.quote(str(script))} {{out}}"
     out = tmp_path / "sweep"
     first = out / "D5D-pong"
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN where pytest runs in the background
 
     def interrupt_when_started():
         deadline = time.monotonic() + 60
@@ -343,4 +344,4 @@ def test_a_signal_stops_the_sweep_and_its_running_job(tmp_path, capsys):
     table = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines()}
     assert table["D5D-pong"].split()[2] == "interrupted"
     assert "not started" in table["D5Q-pong"] and "not started" in table["D10Q-pong"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
+    assert signal.getsignal(signal.SIGINT) is before  # handlers restored
