@@ -211,7 +211,8 @@ def test_ray_runs_two_fake_jobs(tmp_path, fake_template):
     command = local.template_command(fake_template("C5D"))
     jobs = plan.make_plan("smoke", only="D5Q,C5D", games="pong")
     results = run_ray(jobs, tmp_path, "local", cpus_per_job=1, command=command,
-                      progress=False, init_kwargs={"num_cpus": 2, "include_dashboard": False})
+                      progress=False, init_kwargs={"num_cpus": 2, "include_dashboard": False,
+                                                   "_node_ip_address": "127.0.0.1"})
     assert [(r.job.name, r.outcome) for r in results] == [("D5Q-pong", "finished"),
                                                           ("C5D-pong", "failed")]
     assert json.loads((tmp_path / "D5Q-pong" / "results.json").read_text())["finished"]

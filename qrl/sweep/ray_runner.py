@@ -60,8 +60,11 @@ def run_ray(jobs: Sequence[Job], out_root: str | Path, address: str = "auto",
     out_root = Path(out_root).resolve()
     started_here = not ray.is_initialized()
     if started_here:
+        kwargs = dict(init_kwargs or {})
+        if address == "local":  # a Ray started here listens on loopback, not the network
+            kwargs.setdefault("_node_ip_address", "127.0.0.1")
         try:
-            ray.init(address=address, **(init_kwargs or {}))
+            ray.init(address=address, **kwargs)
         except ConnectionError as err:
             raise ValueError(f"could not reach a Ray cluster at {address!r} ({err}); start one "
                              "with `ray start --head` or give --ray-address HOST:PORT") from None
