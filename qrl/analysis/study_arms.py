@@ -2,7 +2,7 @@
 one command per arm, every arm at the same budget and seeds.
 
 CartPole arms train 5 seeds x 100k steps at three learning rates side by side (15 (lr, seed)
-pairs in one process: 1e-3, 3e-4, 1e-4, and 3e-3, 1e-2, 3e-2 for the "-hi" arms); MinAtar
+pairs in one process: 1e-3, 3e-4, 1e-4, and 3e-3, 1e-2, 3e-2 for the "-hi" arm); MinAtar
 arms 3 seeds x 200k steps at the default rate (1e-3).
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 CARTPOLE_LRS = ("1e-3", "3e-4", "1e-4")
-HIGH_LRS = ("3e-3", "1e-2", "3e-2")  # a second grid for the arms that learned fastest at 1e-3
+HIGH_LRS = ("3e-3", "1e-2", "3e-2")  # a second grid for the arm that did best at 1e-3
 MINATAR_STEPS = 200_000
 MINATAR_BUDGET = ("--seeds", "3", "--steps", str(MINATAR_STEPS), "--no-tensorboard")
 MINATAR_GAMES = ("breakout", "space_invaders", "freeway")
@@ -59,8 +59,6 @@ CARTPOLE_ARMS = (
     _cartpole("d5d-inscale", "D5D + input scaling", "--variant", "D5D", "--input-scaling"),
     _cartpole("d5d-all", "D5D + re-uploading + input scaling", "--variant", "D5D",
               "--reupload", "--input-scaling"),
-    _cartpole("d5q-all", "D5Q + re-uploading + input + output scaling", "--variant", "D5Q",
-              "--reupload", "--input-scaling", "--output-scaling"),
     _cartpole("reup4", "re-uploading hybrid, 4 qubits x 5 layers", *REUP, "--variant", "D4D"),
     _cartpole("reup4-uniform", "re-uploading hybrid, 4 x 5, uniform init", *REUP,
               "--variant", "D4D", "--init", "uniform"),
@@ -70,7 +68,6 @@ CARTPOLE_ARMS = (
     _cartpole("mlp-small", "classical mlp-small (the hybrids' trunk, 386 parameters)",
               "--variant", "mlp-small", size="classical-small"),
     _cartpole("mlp", "classical mlp (64, 64)", "--variant", "mlp", size="classical"),
-    _cartpole("d5d-hi", "D5D as it is, larger rates", "--variant", "D5D", lrs=HIGH_LRS),
     _cartpole("d5d-inscale-hi", "D5D + input scaling, larger rates", "--variant", "D5D",
               "--input-scaling", lrs=HIGH_LRS),
 )
