@@ -53,7 +53,7 @@ def _cartpole_folder(root, name, lrs, last100, solved):
     (folder / "config.json").write_text(json.dumps({"grid": grid, "seeds": seeds}))
     (folder / "results.json").write_text(json.dumps({
         "finished": True, "mean_last100_return": last100, "solved_at_frames": solved,
-        "wall_s": 12.0}))
+        "final_eval_return": [float(k) for k in range(len(last100))], "wall_s": 12.0}))
     for k in range(len(last100)):
         records = [{"kind": "train", "frames": 10 * i, "episode_return": float(i)}
                    for i in range(1, 13)]
@@ -72,6 +72,7 @@ def test_cartpole_table_iqm_and_mean_by_hand(tmp_path):
     assert list(run.scores) == ["1e-3", "1e-4"]
     np.testing.assert_array_equal(run.scores["1e-3"], [10, 20, 30, 40, 1000])
     assert run.random_play == pytest.approx(5.5)  # mean of episodes 1..10
+    np.testing.assert_array_equal(run.final_eval["1e-4"], [5, 6, 7, 8, 9])  # pairs 5..9
     table, scores, (point, ci) = cartpole_table([run], {"d5d": 99.0}, reps=300)
     assert point["d5d @ 1e-3"] == pytest.approx([30.0, 220.0])
     lo, hi = ci["d5d @ 1e-3"]

@@ -45,6 +45,7 @@ class ArmRun:
     wall_s: float | None                   # the training's own wall (results.json)
     commit: str | None
     params: int | None
+    final_eval: dict[str, np.ndarray] | None = None  # lr -> the final evaluation, per seed
     marks: np.ndarray | None = None        # env steps per seed at which `curves` are read
     curves: dict[str, np.ndarray] | None = None  # lr -> (seeds, marks) last-100 means
 
@@ -77,6 +78,8 @@ def load_arm(root: Path, arm: Arm, count_params: bool = True) -> ArmRun | str:
     scores: dict[str, list[float]] = {}
     solved_at: dict[str, list[float | None]] = {}
     curves: dict[str, list[list[float]]] = {}
+    evals: dict[str, list[float]] = {}
+    final = [number(v) for v in results.get("final_eval_return") or []]
     target = run.target_frames or run.frames
     marks = np.linspace(target / CURVE_POINTS, target, CURVE_POINTS)
     for k, (pair, value, at) in enumerate(zip(grid, last100, solved, strict=True)):
@@ -84,6 +87,8 @@ def load_arm(root: Path, arm: Arm, count_params: bool = True) -> ArmRun | str:
         key = _lr_text(lr) if lr else "default"
         scores.setdefault(key, []).append(float(value))
         solved_at.setdefault(key, []).append(at)
+        evals.setdefault(key, []).append(final[k] if k < len(final) and final[k] is not None
+                                         else np.nan)
         frames, returns = (np.asarray(x) for x in series(run.metrics.get(k, [])))
         curve = [trailing_mean(frames, returns, m, reached=target) for m in marks]
         curves.setdefault(key, []).append([np.nan if c is None else c for c in curve])
@@ -98,7 +103,8 @@ def load_arm(root: Path, arm: Arm, count_params: bool = True) -> ArmRun | str:
     return ArmRun(arm, {k: np.asarray(v) for k, v in scores.items()}, solved_at,
                   float(np.mean(firsts)) if firsts else None, number(results.get("wall_s")),
                   str(resolved.get("commit"))[:7] if isinstance(resolved, dict)
-                  and resolved.get("commit") else None, params, marks,
+                  and resolved.get("commit") else None, params,
+                  {k: np.asarray(v) for k, v in evals.items()}, marks,
                   {k: np.asarray(v) for k, v in curves.items()})
 
 
@@ -229,20 +235,23 @@ def minatar_tables(runs: Sequence[ArmRun | tuple[Arm, str]], walls: Mapping[str,
     their interval estimates."""
     done = [r for r in runs if isinstance(r, ArmRun)]
     lines = ["| game | model | parameters | random (first 10 episodes) | 100-episode mean at "
-             f"{MINATAR_STEPS // 1000}k, per seed | mean | wall (process / training) |",
-             "|---|---|---:|---:|---|---:|---|"]
+             f"{MINATAR_STEPS // 1000}k, per seed | mean | final eval (10 episodes), per seed "
+             "| wall (process / training) |",
+             "|---|---|---:|---:|---|---:|---|---|"]
     for r in runs:
         if not isinstance(r, ArmRun):
             arm, why = r
-            lines.append(f"| {arm.game} | {arm.label} | | | {why} | | |")
+            lines.append(f"| {arm.game} | {arm.label} | | | {why} | | | |")
             continue
         s = r.scores["default"]
+        final = r.final_eval.get("default") if r.final_eval else None
+        evals = "-" if final is None else ", ".join(f"{v:.1f}" for v in final)
         proc = walls.get(r.arm.name)
         wall = (f"{proc:,.0f} s" if proc else "-") + " / " + (
             f"{r.wall_s:,.0f} s" if r.wall_s else "-")
         lines.append(f"| {r.arm.game} | {r.arm.label} | {r.params:,} | "
                      f"{r.random_play:.2f} | {', '.join(f'{v:.2f}' for v in s)} | "
-                     f"{s.mean():.2f} | {wall} |")
+                     f"{s.mean():.2f} | {evals} | {wall} |")
     scores, refs = minatar_normalised(done)
     if not scores:
         return "\n".join(lines), scores, ({}, {})
