@@ -2,7 +2,7 @@
 one command per arm, every arm at the same budget and seeds.
 
 CartPole arms train 5 seeds x 100k steps at three learning rates side by side (15 (lr, seed)
-pairs in one process: 1e-3, 3e-4, 1e-4, and 3e-3, 1e-2, 3e-2 for the "-hi" arm); MinAtar
+pairs in one process: 1e-3, 3e-4, 1e-4, and 3e-3, 1e-2, 3e-2 for the "-hi" arms); MinAtar
 arms 3 seeds x 200k steps at the default rate (1e-3).
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 CARTPOLE_LRS = ("1e-3", "3e-4", "1e-4")
-HIGH_LRS = ("3e-3", "1e-2", "3e-2")  # a second grid for the arm that did best at 1e-3
+HIGH_LRS = ("3e-3", "1e-2", "3e-2")  # a second grid: every arm learned fastest at 1e-3
 MINATAR_STEPS = 200_000
 MINATAR_BUDGET = ("--seeds", "3", "--steps", str(MINATAR_STEPS), "--no-tensorboard")
 MINATAR_GAMES = ("breakout", "space_invaders", "freeway")
@@ -68,8 +68,11 @@ CARTPOLE_ARMS = (
     _cartpole("mlp-small", "classical mlp-small (the hybrids' trunk, 386 parameters)",
               "--variant", "mlp-small", size="classical-small"),
     _cartpole("mlp", "classical mlp (64, 64)", "--variant", "mlp", size="classical"),
+    _cartpole("d5d-hi", "D5D as it is, larger rates", "--variant", "D5D", lrs=HIGH_LRS),
     _cartpole("d5d-inscale-hi", "D5D + input scaling, larger rates", "--variant", "D5D",
               "--input-scaling", lrs=HIGH_LRS),
+    _cartpole("reup5-hi", "re-uploading hybrid, 5 x 5, larger rates", *REUP, "--variant",
+              "D5D", lrs=HIGH_LRS),
 )
 
 _MINATAR_VARIANTS = (
