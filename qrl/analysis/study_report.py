@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from qrl.analysis.learning_table import RANDOM_EPISODES, trailing_mean
-from qrl.analysis.study_arms import MINATAR_GAMES, MINATAR_STEPS, Arm
+from qrl.analysis.study_arms import ARMS, MINATAR_GAMES, MINATAR_STEPS, Arm
 from qrl.errors import ConfigError
 from qrl.train.runs import FINISHED, load_run, number, series
 
@@ -367,7 +367,7 @@ def write_report(root: Path, arms: Sequence[Arm], page: Path, figures: Path,
     text = page.read_text()
     if "<!-- study:commands -->" in text:
         rows = ["| arm | command |", "|---|---|"]
-        rows += [f"| `{a.name}` | `{a.command()}` |" for a in arms]
+        rows += [f"| `{a.name}` | `{a.command()}` |" for a in ARMS]  # every arm, always
         text = rewrite(text, "commands", "\n".join(rows))
     written = [page]
     figures.mkdir(parents=True, exist_ok=True)
