@@ -302,7 +302,8 @@ def _figure_profiles(score_dict: Mapping[str, np.ndarray], taus: np.ndarray, pat
     colors = dict(zip(score_dict, plt.get_cmap("tab20").colors, strict=False))
     plot_utils.plot_performance_profiles(prof, taus, performance_profile_cis=cis, ax=ax,
                                          colors=colors, xlabel=xlabel)
-    ax.legend(list(score_dict), fontsize=7, loc="upper right")
+    lines = ax.get_lines()[:len(score_dict)]  # one line per key, in order (not the bands)
+    ax.legend(lines, list(score_dict), fontsize=7, loc="upper right")
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
