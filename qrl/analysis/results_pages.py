@@ -179,15 +179,15 @@ def table(name: str, rows: Sequence[Row], runs: Path, timings: dict[str, Any], q
 
 # ---- pages ------------------------------------------------------------------------------
 
-def markers(name: str) -> tuple[str, str]:
-    """The opening and closing marker comments of table `name`."""
-    return f"<!-- results:{name} -->", f"<!-- /results:{name} -->"
+def markers(name: str, kind: str = "results") -> tuple[str, str]:
+    """The opening and closing marker comments of table `name` (`<!-- kind:name -->`)."""
+    return f"<!-- {kind}:{name} -->", f"<!-- /{kind}:{name} -->"
 
 
-def rewrite(text: str, name: str, block: str) -> str:
+def rewrite(text: str, name: str, block: str, kind: str = "results") -> str:
     """`text` with what lies between table `name`'s markers replaced by `block`; the markers
     and everything outside them unchanged."""
-    start, end = markers(name)
+    start, end = markers(name, kind)
     pattern = re.compile(re.escape(start) + r"\n.*?" + re.escape(end), re.DOTALL)
     if len(pattern.findall(text)) != 1:
         raise ConfigError(f"expected one {start} ... {end} pair in the page")

@@ -13,7 +13,6 @@ network of its size (`minatar-small`), and performance profiles (Agarwal et al.,
 
 from __future__ import annotations
 
-import re
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -22,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
+from qrl.analysis import results_pages
 from qrl.analysis.learning_table import RANDOM_EPISODES, trailing_mean
 from qrl.analysis.study_arms import ARMS, MINATAR_GAMES, MINATAR_STEPS, Arm
-from qrl.errors import ConfigError
 from qrl.train.runs import FINISHED, load_run, number, series
 
 SOLVED = 195.0
@@ -147,6 +146,11 @@ def profiles(score_dict: Mapping[str, np.ndarray], taus: np.ndarray
     return rly.create_performance_profile(dict(score_dict), taus, reps=2_000)
 
 
+def _wall(process: float | None, training: float | None) -> str:
+    """"process / training" seconds, "-" for an unknown one."""
+    return " / ".join(f"{x:,.0f} s" if x else "-" for x in (process, training))
+
+
 def _ci(point: float, lo: float, hi: float, digits: int) -> str:
     return f"{point:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
@@ -176,11 +180,7 @@ def cartpole_table(runs: Sequence[ArmRun | tuple[Arm, str]], walls: Mapping[str,
             at = [a for a in r.solved_at[lr] if a is not None]
             solved = f"{len(at)} of {len(r.scores[lr])}" + (
                 f" ({', '.join(f'{a / 1000:.0f}k' for a in sorted(at))})" if at else "")
-            wall = ""
-            if first:
-                proc = walls.get(r.arm.name)
-                wall = (f"{proc:,.0f} s" if proc else "-") + " / " + (
-                    f"{r.wall_s:,.0f} s" if r.wall_s else "-")
+            wall = _wall(walls.get(r.arm.name), r.wall_s) if first else ""
             params = f"{r.params:,}" if first and r.params else ""
             lines.append(
                 f"| {r.arm.label if first else ''} | {params} | {lr} | {solved} | "
@@ -246,9 +246,7 @@ def minatar_tables(runs: Sequence[ArmRun | tuple[Arm, str]], walls: Mapping[str,
         s = r.scores["default"]
         final = r.final_eval.get("default") if r.final_eval else None
         evals = "-" if final is None else ", ".join(f"{v:.1f}" for v in final)
-        proc = walls.get(r.arm.name)
-        wall = (f"{proc:,.0f} s" if proc else "-") + " / " + (
-            f"{r.wall_s:,.0f} s" if r.wall_s else "-")
+        wall = _wall(walls.get(r.arm.name), r.wall_s)
         lines.append(f"| {r.arm.game} | {r.arm.label} | {r.params:,} | "
                      f"{r.random_play:.2f} | {', '.join(f'{v:.2f}' for v in s)} | "
                      f"{s.mean():.2f} | {evals} | {wall} |")
@@ -346,11 +344,7 @@ def _figure_curves(runs: Sequence[ArmRun], path: Path, reps: int = 2_000) -> Non
 def rewrite(text: str, name: str, block: str) -> str:
     """`text` with the span between `<!-- study:NAME -->` and `<!-- /study:NAME -->`
     replaced by `block` (ConfigError unless exactly one such pair)."""
-    start, end = f"<!-- study:{name} -->", f"<!-- /study:{name} -->"
-    pattern = re.compile(re.escape(start) + r"\n.*?" + re.escape(end), re.DOTALL)
-    if len(pattern.findall(text)) != 1:
-        raise ConfigError(f"expected one {start} ... {end} pair in the page")
-    return pattern.sub(lambda _: f"{start}\n{block.rstrip()}\n{end}", text)
+    return results_pages.rewrite(text, name, block, kind="study")
 
 
 def write_report(root: Path, arms: Sequence[Arm], page: Path, figures: Path,
