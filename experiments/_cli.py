@@ -1,4 +1,6 @@
-"""Shared command-line plumbing: one clear error line, exit codes, config printing."""
+"""Shared command-line plumbing: one clear error line, exit codes, config printing, the
+argparse types that check a value (the training options are declared in
+experiments/options.py)."""
 
 from __future__ import annotations
 
@@ -11,7 +13,6 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from qrl.agents.config import CHOICES
 from qrl.errors import ConfigError
 from qrl.train.control import Diverged, Interrupted
 from qrl.train.disk import DISK_ERRORS, disk_error
@@ -57,14 +58,6 @@ def guarded(main: Callable[[], int | None]) -> None:
 def print_config(config) -> None:
     """The run's whole config, one JSON line on stderr."""
     print("config: " + json.dumps(config.to_dict()), file=sys.stderr)
-
-
-def add_resume_flags(p: argparse.ArgumentParser) -> None:
-    """`--resume R` and `--from-step N` (resume from an earlier checkpoint of R)."""
-    p.add_argument("--resume", type=Path, help="continue the run in this folder")
-    p.add_argument("--from-step", type=nonnegative,
-                   help="with --resume: continue from this checkpoint step (a damaged newest "
-                        "checkpoint's error names the previous one); newer steps are deleted")
 
 
 def start_run(config, out, resume: bool, note: str = "", from_step: int | None = None) -> dict:
@@ -224,135 +217,3 @@ def refuse_changes_on_resume(p: argparse.ArgumentParser, argv: Sequence[str] | N
         raise ConfigError(f"--resume continues the run as saved in its config.json; "
                           f"{', '.join(extra)} would change it and are refused (drop them, "
                           "or edit config.json)")
-
-
-AGENT_FLAGS = {"lr_start": "lr", "loss": "loss", "batch_size": "batch_size",
-               "train_freq": "train_freq", "target_period": "target_period"}
-"""DDQNConfig field -> argparse dest of the flags of `add_agent_flags`."""
-
-
-def add_agent_flags(p: argparse.ArgumentParser, defaults, protocols=None) -> None:
-    """Agent flags (learning rate and its decay, loss, batch, update and target periods),
-    with `defaults` (a DDQNConfig) as defaults. `protocols` ({name: DDQNConfig}, the first
-    `defaults`): a flag whose value differs between them defaults to None, its help names
-    each protocol's value, and `protocol_args` fills it in from the chosen one."""
-    protocols = protocols or {"": defaults}
-
-    def default(field: str, help: str) -> dict:
-        values = {name: getattr(agent, field) for name, agent in protocols.items()}
-        if len(set(values.values())) == 1:
-            value = values[next(iter(values))]
-            return {"default": [value] if field == "lr_start" else value, "help": help}
-        each = "; ".join(f"--protocol {name}: {v}" for name, v in values.items())
-        return {"default": None, "help": f"{help} (default: {each})"}
-
-    p.add_argument("--lr", type=positive_float, nargs="+",
-                   **default("lr_start", "learning rate; several values train side by side "
-                                         "(vmapped)"))
-    p.add_argument("--lr-end", type=positive_float,
-                   help="decay the learning rate linearly from --lr to this over the run")
-    p.add_argument("--loss", choices=CHOICES["loss"], **default("loss", "TD loss"))
-    p.add_argument("--batch-size", type=positive,
-                   **default("batch_size", "transitions sampled per update"))
-    p.add_argument("--train-freq", type=positive,
-                   **default("train_freq", "transitions per update (at most 2**31-1)"))
-    p.add_argument("--target-period", type=positive,
-                   **default("target_period", "updates between target copies (at most 2**31-1)"))
-    add_layer_lr_flags(p)
-
-
-def protocol_args(args: argparse.Namespace, agent) -> argparse.Namespace:
-    """`args` with the agent flags left out (None) taken from `agent` (a DDQNConfig): the
-    protocol's values, which a flag given beside --protocol overrides."""
-    filled = dict(vars(args))
-    for field, dest in AGENT_FLAGS.items():
-        if filled.get(dest) is None:
-            value = getattr(agent, field)
-            filled[dest] = [value] if field == "lr_start" else value
-    for name, value in layer_lrs(args).items():
-        if value is None:
-            filled[name] = getattr(agent, name)
-    return argparse.Namespace(**filled)
-
-
-LAYER_LR_HELP = {"trunk": "the encoder's layers before its last Dense",
-                 "angles": "the encoder's last Dense (the circuit's encoding angles)",
-                 "circuit": "the circuit's weights (and the input/output scales without a rate "
-                            "of their own)",
-                 "head": "the Dense layer on the readouts (a classical network: its last)",
-                 "input_scale": "the input scales (--input-scaling, --variant pqc)",
-                 "output_scale": "the output scales (--output-scaling, --variant pqc)"}
-
-
-def add_layer_lr_flags(p: argparse.ArgumentParser) -> None:
-    """`--lr-trunk/--lr-angles/--lr-circuit/--lr-head/--lr-input-scale/--lr-output-scale`: a
-    rate per layer group (qrl/agents/layer_groups.py; Freinberger et al.'s protocol,
-    docs/model.md section 8; CleanQRL's, section 9)."""
-    for group, what in LAYER_LR_HELP.items():
-        fallback = "--lr-circuit, else --lr" if group.endswith("_scale") else "--lr"
-        p.add_argument(f"--lr-{group.replace('_', '-')}", type=positive_float,
-                       help=f"learning rate of {what}; left out: {fallback}")
-
-
-def layer_lrs(args: argparse.Namespace) -> dict[str, float | None]:
-    """The DDQNConfig fields of `add_layer_lr_flags`."""
-    return {f"lr_{g}": getattr(args, f"lr_{g}", None) for g in LAYER_LR_HELP}
-
-
-def add_shots_flag(p: argparse.ArgumentParser) -> None:
-    """`--shots N`: every circuit readout an N-shot estimate, gradients by the parameter-shift
-    rule on shots (qrl/quantum/shots.py); left out, readouts are exact."""
-    p.add_argument("--shots", type=positive, default=None,
-                   help="N-shot readouts and shift-rule gradients on shots (N at most "
-                        "2**31-1); left out: exact")
-
-
-def add_diff_flag(p: argparse.ArgumentParser) -> None:
-    """`--diff`: how circuit gradients are taken; left out, what fits the run."""
-    from qrl.quantum import DIFF_METHODS
-
-    p.add_argument("--diff", choices=DIFF_METHODS,
-                   help="circuit gradient; left out: adjoint, or parameter_shift with --shots "
-                        "(the only rule that works on sampled readouts)")
-
-
-def diff_from_args(args: argparse.Namespace) -> str:
-    """--diff as given, else adjoint (exact readouts) or parameter_shift (with --shots)."""
-    if args.diff is not None:
-        return args.diff
-    return "parameter_shift" if getattr(args, "shots", None) else "adjoint"
-
-
-def add_engine_flag(p: argparse.ArgumentParser) -> None:
-    """`--engine`: the circuit engine (qrl/quantum/engines/registry.py); auto picks the
-    fastest measured one for the circuit's size and the backend."""
-    from qrl.quantum.engines.registry import ENGINE_NAMES
-
-    p.add_argument("--engine", default="auto", choices=ENGINE_NAMES,
-                   help="circuit simulator: auto (by size and backend), heisenberg, "
-                        "blocks, pairs, or host (CPU: compiled numba loops; adjoint only)")
-
-
-def add_conv_flag(p: argparse.ArgumentParser) -> None:
-    """`--conv`: how conv layers compute (qrl/models/patch_conv.py)."""
-    from qrl.models.patch_conv import CONV_IMPLS
-
-    p.add_argument("--conv", default="auto", choices=CONV_IMPLS,
-                   help="conv layers: auto (default: patches on the CPU, xla elsewhere), xla "
-                        "(XLA's convolution) or patches (the same layer as one matrix product "
-                        "over image patches; much faster on a CPU when seeds are vmapped)")
-
-
-def agent_from_args(defaults, args: argparse.Namespace, total_frames: int):
-    """`defaults` with the flags of `add_agent_flags` applied (a run of `total_frames`)."""
-    import dataclasses
-
-    agent = dataclasses.replace(defaults, lr_start=args.lr[0], train_freq=args.train_freq,
-                                target_period=args.target_period, loss=args.loss,
-                                batch_size=args.batch_size,
-                                reward_scale=getattr(args, "reward_scale", [1.0])[0],
-                                **layer_lrs(args))
-    if args.lr_end is not None:
-        agent = dataclasses.replace(agent, lr_schedule="linear", lr_end=args.lr_end,
-                                    lr_decay_frames=total_frames)
-    return agent

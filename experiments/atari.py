@@ -15,39 +15,14 @@ import json
 import sys
 from pathlib import Path
 
-from experiments._cli import (
-    RESUME_NOTE,
-    Parser,
-    add_conv_flag,
-    add_diff_flag,
-    add_engine_flag,
-    add_layer_lr_flags,
-    add_resume_flags,
-    add_shots_flag,
-    description,
-    diff_from_args,
-    guarded,
-    layer_lrs,
-    nonnegative,
-    nonnegative_float,
-    positive,
-    probability,
-    refuse_changes_on_resume,
-    start_run,
-)
-from experiments._reupload import (
-    add_reupload_flags,
-    grid_options,
-    model_options,
-    positive_float,
-)
+from experiments._cli import guarded, refuse_changes_on_resume, start_run
+from experiments.options import Preset, agent_config, grid_options, part
+from experiments.options import model_config as table_model_config
 from qrl.agents.config import DDQNConfig
 from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig, make_q_network
 from qrl.models.variants import parse_variant
-from qrl.quantum.circuit.architectures import ARCHITECTURES, SYMBOL_ORDERS
-from qrl.train.config import ATARI_ENVS, EnvConfig, RunConfig
-from qrl.train.seed_axis import SEED_AXES
+from qrl.train.config import EnvConfig, RunConfig
 
 ATARI_OBS = (84, 84, 4)
 PROTOCOLS = {"paper": DDQNConfig.paper, "released": DDQNConfig.released,
@@ -55,88 +30,29 @@ PROTOCOLS = {"paper": DDQNConfig.paper, "released": DDQNConfig.released,
 NO_NOOP_PROTOCOLS = ("freinberger",)  # no no-op starts (docs/model.md section 8)
 
 
-def buffer_size(text: str) -> int | str:
-    """argparse type: "auto" or a positive integer."""
-    return "auto" if text == "auto" else positive(text)
+PRESET = Preset("atari", defaults={
+    "--variant": "D10Q", "--protocol": "paper", "--envs": 1,
+    "--eval-every": 0}, helps={
+    "--variant": "{D|C}{5|10|15}{D|Q}, classical, nature or classical-small",
+    "--envs": "parallel games per seed",
+    "--protocol": "agent hyper-parameters: the paper's, the released code's, Dopamine's DQN "
+                  "(RMSProp 2.5e-4, Huber, linear epsilon), or freinberger (model.md §8's "
+                  "Pong protocol: MSE, Adam, replay 100k, batch 64, no no-op starts)",
+    "--lr": "learning rate; several values train side by side, vmapped with the seeds "
+            "(constant-rate protocols)",
+    "--eval-every": "frames between evaluations (0: only at the end)",
+    "--out": "run folder (left out: runs/<variant>-<game>)"},
+    protocols={name: make() for name, make in PROTOCOLS.items()})
+"""Atari's options: the table's (experiments/options.py) with these defaults."""
 
 
 def parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m experiments.atari",
-                                description=description(__doc__),
-               epilog=RESUME_NOTE)
-    p.add_argument("--variant", default="D10Q",
-                   help="{D|C}{5|10|15}{D|Q}, classical, nature or classical-small")
-    p.add_argument("--arch", default="paper", choices=ARCHITECTURES)
-    p.add_argument("--game", default="breakout")
-    p.add_argument("--seeds", type=positive, default=5)
-    p.add_argument("--seed", type=nonnegative, default=0, help="base seed")
-    p.add_argument("--frames", type=positive, default=10_000_000, help="emulator frames/seed")
-    p.add_argument("--envs", type=positive, default=1, help="parallel games per seed")
-    p.add_argument("--sticky", type=probability, default=0.0, help="repeat-action probability")
-    p.add_argument("--episodic-life", action="store_true",
-                   help="a lost life ends the TD target's bootstrap (Nature DQN); returns and "
-                        "episodes still count whole games")
-    p.add_argument("--serve", action="store_true",
-                   help="press FIRE right after a lost life (Breakout's serve; OpenAI "
-                        "baselines' FireResetEnv); the replay stores the executed action")
-    p.add_argument("--atari-env", default="vector", choices=ATARI_ENVS,
-                   help="vector: ale-py's C++ env (fastest); python: one emulator per game, "
-                        "checkpointed, so --resume continues the games exactly")
-    p.add_argument("--protocol", default="paper", choices=list(PROTOCOLS),
-                   help="agent hyper-parameters: the paper's, the released code's, "
-                        "Dopamine's DQN (RMSProp 2.5e-4, Huber, linear epsilon), or "
-                        "freinberger (model.md §8's Pong protocol: MSE, Adam, replay 100k, batch "
-                        "64, no no-op starts)")
-    p.add_argument("--actions", default="all", choices=["all", "reduced"],
-                   help="reduced: the agent picks among NOOP, RIGHT, LEFT (Pong, docs/model.md §8)")
-    p.add_argument("--lr", type=positive_float, nargs="+",
-                   help="learning rate (default: the protocol's); several values train side "
-                        "by side, vmapped with the seeds (constant-rate protocols)")
-    add_layer_lr_flags(p)
-    p.add_argument("--buffer", type=buffer_size, default="auto",
-                   help="replay capacity (frames) per seed, or auto (default): the paper's "
-                        "1,000,000 (at most the run's length) where it fits in memory, else "
-                        "the largest size that fits")
-    p.add_argument("--learning-starts", type=positive, help="transitions before learning")
-    add_diff_flag(p)
-    add_shots_flag(p)
-    add_engine_flag(p)
-    add_conv_flag(p)
-    p.add_argument("--symbol-order", default="circuit", choices=SYMBOL_ORDERS)
-    p.add_argument("--qubits", type=positive, help="override the variant's qubit count")
-    p.add_argument("--reupload", action="store_true", help="data re-uploading")
-    p.add_argument("--identity-init", action="store_true", help="identity-block init")
-    p.add_argument("--output-scaling", action="store_true", help="trainable <Z> scaling")
-    add_reupload_flags(p)
-    p.add_argument("--eval-every", type=nonnegative, default=0,
-                   help="frames between evaluations (0: only at the end)")
-    p.add_argument("--eval-episodes", type=positive, default=5)
-    p.add_argument("--eval-max-steps", type=positive,
-                   help="agent steps per evaluation episode (left out: min(27000, run/4))")
-    p.add_argument("--seed-axis", default="auto", choices=SEED_AXES,
-                   help="run the seeds' updates batched (vmap) or one by one (map: in a loop, "
-                        "unroll: unrolled); auto: on a CPU map for 14+ qubits, unroll for "
-                        "conv networks, else vmap")
-    p.add_argument("--checkpoint-every", type=positive, default=10_000,
-                   help="agent steps between checkpoints")
-    p.add_argument("--checkpoint-minutes", type=nonnegative_float, default=15.0,
-                   help="also checkpoint after this many minutes of wall time (0: off)")
-    p.add_argument("--out", type=Path,
-                   help="run folder (left out: runs/<variant>-<game>)")
-    add_resume_flags(p)
-    p.add_argument("--dry-run", action="store_true", help="build the model, print its sizes")
-    p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
-    return p
+    return PRESET.parser("python -m experiments.atari", __doc__)
 
 
 def model_config(args: argparse.Namespace) -> ModelConfig:
     parse_variant(args.variant)
-    return ModelConfig(variant=args.variant, arch=args.arch, qubits=args.qubits,
-                       diff=diff_from_args(args), symbol_order=args.symbol_order,
-                       reupload=args.reupload,
-                       identity_init=args.identity_init, output_scaling=args.output_scaling,
-                       shots=args.shots, engine=args.engine,
-                       conv=args.conv, **model_options(args))
+    return table_model_config(args, PRESET)
 
 
 def action_subset(args: argparse.Namespace) -> tuple[int, ...]:
@@ -154,10 +70,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     check_game(args.game)
     from qrl.train.memory import auto_buffer, available_bytes
 
-    agent = PROTOCOLS[args.protocol]()
-    if args.lr:
-        agent = dataclasses.replace(agent, lr_start=args.lr[0])
-    agent = dataclasses.replace(agent, reward_scale=args.reward_scale[0], **layer_lrs(args))
+    agent = agent_config(PROTOCOLS[args.protocol](), args, PRESET, args.frames)
     steps = -(-args.frames // (agent.frame_skip * args.envs))
     if args.buffer == "auto":
         wanted = min(agent.buffer_size, max(1_000, steps * args.envs))
@@ -172,19 +85,14 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
                                 lr_decay_frames=min(agent.lr_decay_frames, args.frames))
     chunk = 1_000
     config = RunConfig(
-        env=EnvConfig(name=args.game, backend="atari", num_envs=args.envs, sticky=args.sticky,
-                      atari_env=args.atari_env, episodic_life=args.episodic_life,
-                      serve=args.serve, actions=action_subset(args),
+        env=EnvConfig(name=args.game, backend="atari", **part(args, PRESET, "env"),
+                      actions=action_subset(args),
                       noop_max=0 if args.protocol in NO_NOOP_PROTOCOLS else 30),
-        model=model_config(args), agent=agent, seeds=args.seeds, seed=args.seed,
-        total_frames=args.frames, chunk_steps=chunk,
+        model=model_config(args), agent=agent, total_frames=args.frames, chunk_steps=chunk,
         checkpoint_every_chunks=max(1, args.checkpoint_every // chunk),
-        checkpoint_minutes=args.checkpoint_minutes,
-        eval_every_frames=args.eval_every, eval_episodes=args.eval_episodes,
         eval_max_steps=args.eval_max_steps or min(27_000, max(500, steps // 4)),
-        tensorboard=not args.no_tensorboard, seed_axis=args.seed_axis, buffer_note=note,
-        **grid_options(argparse.Namespace(lr=args.lr or [agent.lr_start],
-                                          reward_scale=args.reward_scale)),
+        tensorboard=not args.no_tensorboard, buffer_note=note, **part(args, PRESET, "run"),
+        **grid_options(args, [agent.learning_rate]),
     )
     config.check()
     return config

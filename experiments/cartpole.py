@@ -16,40 +16,28 @@ import dataclasses
 import json
 from pathlib import Path
 
-from experiments._cli import (
-    RESUME_NOTE,
-    Parser,
-    add_agent_flags,
-    add_diff_flag,
-    add_engine_flag,
-    add_resume_flags,
-    add_shots_flag,
-    agent_from_args,
-    description,
-    diff_from_args,
-    guarded,
-    nonnegative,
-    positive,
+from experiments._cli import guarded, refuse_changes_on_resume, start_run
+from experiments.options import (
+    Preset,
+    agent_config,
+    grid_options,
+    model_config,
+    part,
     protocol_args,
-    refuse_changes_on_resume,
-    start_run,
 )
-from experiments._reupload import add_reupload_flags, grid_options, model_options
 from qrl.agents.config import DDQNConfig
 from qrl.errors import ConfigError
 from qrl.models.classical import VECTOR_NETWORKS
 from qrl.models.pqc import PQC
 from qrl.models.qnetwork import ModelConfig
 from qrl.models.variants import parse_variant
-from qrl.quantum import ARCHITECTURES
-from qrl.quantum.circuit.architectures import SYMBOL_ORDERS
 from qrl.train.config import EnvConfig, RunConfig
 
 # Settings that learn CartPole within 100k steps (the paper gives none for CartPole): 4 envs
 # per seed and one update per 4 transitions (one per vector step).
 CARTPOLE_AGENT = DDQNConfig(
     gamma=0.99, batch_size=32, buffer_size=50_000, target="double", loss="mse",
-    lr_start=1e-3, lr_schedule="constant", target_update="hard", target_period=125,
+    learning_rate=1e-3, lr_schedule="constant", target_update="hard", target_period=125,
     train_freq=4, learning_starts=1_000, epsilon_schedule="linear", epsilon_start=1.0,
     epsilon_end=0.01, epsilon_duration=10_000, eval_epsilon=0.001, frame_skip=1,
 )
@@ -65,7 +53,7 @@ CARTPOLE_ENVS = 4  # with --env jax; 1 with --env gymnasium
 # its exploration_fraction (0.5) times the run's steps (CLEANQRL_EXPLORATION).
 CLEANQRL_AGENT = DDQNConfig(
     gamma=0.99, batch_size=16, buffer_size=10_000, target="dqn", loss="mse",
-    optimizer="adam", lr_start=1e-3, lr_schedule="constant", lr_input_scale=1e-3,
+    optimizer="adam", learning_rate=1e-3, lr_schedule="constant", lr_input_scale=1e-3,
     lr_output_scale=0.1, target_update="hard", target_period=1, train_freq=3,
     learning_starts=1_002, epsilon_schedule="linear", epsilon_start=1.0, epsilon_end=0.01,
     epsilon_duration=100_000, eval_epsilon=0.001, frame_skip=1,
@@ -76,48 +64,29 @@ CLEANQRL_EXPLORATION = 0.5
 PROTOCOLS = {"qrl": CARTPOLE_AGENT, "cleanqrl": CLEANQRL_AGENT}
 
 
+PRESET = Preset("cartpole", protocols=PROTOCOLS, defaults={
+    "--variant": "D5D", "--protocol": "qrl", "--out": Path("runs/cartpole")}, helps={
+    "--variant": "hybrid {D|C}<qubits>{D|Q}, pqc (the pure quantum Q-network, --arch pqc), "
+                 "mlp, or mlp-small (the hybrids' trunk)",
+    "--arch": "circuit of a hybrid variant; --variant pqc reads the default as pqc",
+    "--protocol": "agent settings: qrl's (4 envs, Double DQN, 100k steps) or cleanqrl "
+                  "(CleanQRL's benchmark for --variant pqc: 1 env, DQN, batch 16, replay 10k, "
+                  "an update per 3 steps, target copied every update, Adam 1e-3 with 0.1 on "
+                  "the output scales, epsilon 1 -> 0.01 over half the steps, 200k steps); a "
+                  "flag given beside it overrides its value",
+    "--steps": f"env steps per seed; --protocol cleanqrl: {CLEANQRL_STEPS} "
+               f"(default: {CARTPOLE_STEPS})",
+    "--envs": "parallel envs per seed (left out: 4, or 1 with --env gymnasium or --protocol "
+              "cleanqrl)",
+    "--env": None,
+    "--qubits": "override the variant's qubit count (pqc: at least the observation's 4, the "
+                "default)",
+    "--reupload": "data re-uploading (--arch paper)"})
+"""CartPole's options: the table's (experiments/options.py) with these defaults."""
+
+
 def parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m experiments.cartpole", description=description(__doc__),
-               epilog=RESUME_NOTE)
-    p.add_argument("--variant", default="D5D",
-                   help="hybrid {D|C}<qubits>{D|Q}, pqc (the pure quantum Q-network, --arch "
-                        "pqc), mlp, or mlp-small (the hybrids' trunk)")
-    p.add_argument("--arch", default="paper", choices=ARCHITECTURES,
-                   help="circuit of a hybrid variant; --variant pqc reads the default as pqc")
-    p.add_argument("--protocol", default="qrl", choices=list(PROTOCOLS),
-                   help="agent settings: qrl's (4 envs, Double DQN, 100k steps) or cleanqrl "
-                        "(CleanQRL's benchmark for --variant pqc: 1 env, DQN, batch 16, replay "
-                        "10k, an update per 3 steps, target copied every update, Adam 1e-3 "
-                        "with 0.1 on the output scales, epsilon 1 -> 0.01 over half the "
-                        "steps, 200k steps); a flag given beside it overrides its value")
-    p.add_argument("--symbol-order", default="circuit", choices=SYMBOL_ORDERS,
-                   help="tfq_sorted: the released code's string-sorted symbol binding")
-    p.add_argument("--seeds", type=positive, default=5)
-    p.add_argument("--seed", type=nonnegative, default=0, help="base seed")
-    p.add_argument("--steps", type=positive,
-                   help=f"env steps per seed; --protocol cleanqrl: {CLEANQRL_STEPS} "
-                        f"(default: {CARTPOLE_STEPS})")
-    p.add_argument("--envs", type=positive,
-                   help="parallel envs per seed (left out: 4, or 1 with --env gymnasium or "
-                        "--protocol cleanqrl)")
-    p.add_argument("--env", default="jax", choices=["jax", "gymnasium"])
-    add_diff_flag(p)
-    p.add_argument("--qubits", type=positive,
-                   help="override the variant's qubit count (pqc: at least the observation's "
-                        "4, the default)")
-    p.add_argument("--reupload", action="store_true", help="data re-uploading (--arch paper)")
-    p.add_argument("--output-scaling", action="store_true", help="trainable <Z> scaling")
-    add_reupload_flags(p)
-    add_agent_flags(p, CARTPOLE_AGENT, PROTOCOLS)
-    add_shots_flag(p)
-    add_engine_flag(p)
-    p.add_argument("--eval-every", type=nonnegative, default=10_000,
-                   help="env steps between evaluations (0: only at the end)")
-    p.add_argument("--chunk", type=positive, default=1_000, help="steps per jitted chunk")
-    p.add_argument("--out", type=Path, default=Path("runs/cartpole"), help="run folder")
-    add_resume_flags(p)
-    p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
-    return p
+    return PRESET.parser("python -m experiments.cartpole", __doc__)
 
 
 def protocol_agent(args: argparse.Namespace) -> tuple[DDQNConfig, int, int]:
@@ -136,14 +105,9 @@ def model_from_args(args: argparse.Namespace) -> ModelConfig:
     number) with its input and output scaling always on, and config.json says so."""
     pqc = parse_variant(args.variant).pqc
     arch = PQC if pqc and args.arch == "paper" else args.arch
-    options = model_options(args)
-    if pqc:
-        options.update(input_scaling=True)
-    return ModelConfig(variant=args.variant, arch=arch, diff=diff_from_args(args),
-                       symbol_order=args.symbol_order, shots=args.shots,
-                       engine=args.engine, qubits=args.qubits or (CARTPOLE_OBS if pqc else None),
-                       reupload=args.reupload, output_scaling=args.output_scaling or pqc,
-                       **options)
+    return model_config(args, PRESET, arch=arch, qubits=args.qubits or (
+        CARTPOLE_OBS if pqc else None), output_scaling=args.output_scaling or pqc,
+        input_scaling=args.input_scaling or pqc)
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
@@ -156,15 +120,12 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
                           f"(--variant pqc), not of {variant.name}; use --variant pqc or "
                           "--protocol qrl")
     defaults, steps, envs = protocol_agent(args)
-    args = protocol_args(args, defaults)
-    agent = agent_from_args(defaults, args, steps)
+    args = protocol_args(args, PRESET, defaults)
     config = RunConfig(
-        env=EnvConfig(name="CartPole-v1", backend=args.env, num_envs=envs),
-        model=model_from_args(args),
-        agent=agent, seeds=args.seeds, seed=args.seed, total_frames=steps,
-        chunk_steps=args.chunk, eval_every_frames=args.eval_every, eval_episodes=10,
-        eval_max_steps=500, checkpoint_every_chunks=10, tensorboard=not args.no_tensorboard,
-        **grid_options(args),
+        env=EnvConfig(name="CartPole-v1", **{**part(args, PRESET, "env"), "num_envs": envs}),
+        model=model_from_args(args), agent=agent_config(defaults, args, PRESET, steps),
+        total_frames=steps, eval_episodes=10, eval_max_steps=500, checkpoint_every_chunks=10,
+        tensorboard=not args.no_tensorboard, **part(args, PRESET, "run"), **grid_options(args),
     )
     config.check()
     return config

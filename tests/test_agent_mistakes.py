@@ -28,7 +28,7 @@ Update schedule (schedules.updates_due, update.py)
 - soft update with params and target swapped: test_target_updates_by_hand
 - target updated from the pre-update parameters: test_target_updates_by_hand
 - target network initialised to zeros: test_target_updates_by_hand
-- lr schedule from lr_end to lr_start: test_targets_update::test_lr_schedule_endpoints
+- lr schedule from lr_end to learning_rate: test_targets_update::test_lr_schedule_endpoints
 - loss summed over the batch, not averaged: test_update_loss_by_hand
 - TD target bootstrapped from the online net: test_update_loss_by_hand
 Replay (transition_buffer.py, frame_buffer.py)
@@ -138,7 +138,7 @@ def test_update_loss_by_hand():
     gamma 0.5, mse. Sample 0: Q(s0, 0) = 1; s1's online argmax is 1 (Q 3, 4), target value
     W'[1, 1] = 0: y = 1 + 0.5 * 0 = 1, error 0. Sample 1: Q(s1, 1) = 4, terminal: y = 0,
     error 4. Mean loss (0 + 16) / 2 = 8."""
-    cfg = DDQNConfig(gamma=0.5, loss="mse", lr_schedule="constant", lr_start=1e-9,
+    cfg = DDQNConfig(gamma=0.5, loss="mse", lr_schedule="constant", learning_rate=1e-9,
                      target_update="hard", target_period=1000)
     opt = make_optimizer(cfg, 1)
     update = make_update(_linear_q, opt, cfg)
@@ -238,7 +238,7 @@ def test_frame_stack_across_episodes_by_hand():
 
 def test_config_choices_reach_the_update():
     """The loss kind reaches the update (mse 8 above; huber of errors 0 and 4: 3.5 / 2)."""
-    cfg = DDQNConfig(gamma=0.5, loss="huber", lr_schedule="constant", lr_start=1e-9)
+    cfg = DDQNConfig(gamma=0.5, loss="huber", lr_schedule="constant", learning_rate=1e-9)
     opt = make_optimizer(cfg, 1)
     update = make_update(_linear_q, opt, cfg)
     state = init_train_state({"w": jnp.array([[1.0, 2.0], [3.0, 4.0]])}, opt)

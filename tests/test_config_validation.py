@@ -103,9 +103,9 @@ def test_git_commit_outside_a_checkout_is_none(tmp_path):
     ({"total_frames": 1000.0}, "config.total_frames = 1000.0 is a float"),
     ({"tensorboard": 1}, "config.tensorboard = 1 is a int"),
     ({"seeds": True}, "config.seeds = True is a bool"),
-    ({"agent": {"lr_start": "0.001"}}, "agent.lr_start = '0.001' is a str"),
+    ({"agent": {"learning_rate": "0.001"}}, "agent.learning_rate = '0.001' is a str"),
     ({"agent": {"batch_size": 32.0}}, "agent.batch_size = 32.0 is a float"),
-    ({"agent": {"lr_start": -1}}, "agent.lr_start"),
+    ({"agent": {"learning_rate": -1}}, "agent.learning_rate"),
     ({"env": {"num_envs": "4"}}, "env.num_envs = '4' is a str"),
     ({"model": {"qubits": 5.0}}, "model.qubits = 5.0 is a float"),
     ({"agent": {"gammma": 0.9}}, "unknown agent field(s) gammma"),
@@ -144,7 +144,7 @@ def test_ranges_are_checked(change, says):
         dataclasses.replace(config_of("cartpole"), **change).check()
 
 
-@pytest.mark.parametrize("field", ["lr_start", "lr_end"])
+@pytest.mark.parametrize("field", ["learning_rate", "lr_end"])
 @pytest.mark.parametrize("value", [0.0, -1.0, float("nan"), float("inf")])
 def test_learning_rates_must_be_positive_and_finite(field, value):
     with pytest.raises(ConfigError):

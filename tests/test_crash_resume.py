@@ -183,7 +183,7 @@ def test_the_nan_stop_keeps_no_ruined_checkpoint(tmp_path, capsys):
     (finite: no NaN stop yet) just before its checkpoint; no such checkpoint is kept (the
     one before the updates stays the newest), the skip is said once, and a NaN stop, if
     it comes, names the checkpoint it kept and why the later ones were not."""
-    agent = dataclasses.replace(AGENT, lr_start=1e4, learning_starts=200, train_freq=4)
+    agent = dataclasses.replace(AGENT, learning_rate=1e4, learning_starts=200, train_freq=4)
     cfg = config(agent=agent, total_frames=1200, eval_every_frames=0)
     try:
         run(cfg, tmp_path / "r")
@@ -198,7 +198,7 @@ def test_the_nan_stop_keeps_no_ruined_checkpoint(tmp_path, capsys):
 
 
 def test_a_nan_stop_before_any_checkpoint_says_so(tmp_path):
-    agent = dataclasses.replace(AGENT, lr_start=1e30, learning_starts=20)
+    agent = dataclasses.replace(AGENT, learning_rate=1e30, learning_starts=20)
     cfg = config(agent=agent, checkpoint_every_chunks=1000, eval_every_frames=0)
     with pytest.raises(Diverged, match="no checkpoint was kept"):
         run(cfg, tmp_path / "r")

@@ -72,13 +72,11 @@ def test_heisenberg_needs_a_suffix_and_engines_keep_to_their_qubit_range():
 
 def test_the_typed_names_are_the_tables_exact_engines():
     assert ENGINE_NAMES == ("auto", "heisenberg", "blocks", "pairs", "host")
-    import argparse
+    from experiments import atari, cartpole, minatar
 
-    from experiments._cli import add_engine_flag
-
-    p = argparse.ArgumentParser()
-    add_engine_flag(p)
-    assert tuple(p._option_string_actions["--engine"].choices) == ENGINE_NAMES
+    for cli in (cartpole, minatar, atari):
+        choices = cli.parser()._option_string_actions["--engine"].choices
+        assert tuple(choices) == ENGINE_NAMES
 
 
 def test_build_runs_the_rows_builder(monkeypatch):

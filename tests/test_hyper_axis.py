@@ -54,7 +54,7 @@ def assert_same_records(a, b, rtol=1e-3):
 
 
 def test_grid_rows_order_and_config_json(tmp_path):
-    c = config(grid_lr=(1e-3, 1e-4), grid_reward_scale=(1.0, 10.0), seeds=2)
+    c = config(grid_learning_rate=(1e-3, 1e-4), grid_reward_scale=(1.0, 10.0), seeds=2)
     assert c.pairs == 8
     rows = grid_rows(c)
     assert [(r["lr"], r["reward_scale"], r["seed"]) for r in rows[:5]] == [
@@ -67,15 +67,16 @@ def test_grid_rows_order_and_config_json(tmp_path):
     plain.save(tmp_path / "plain")
     assert "grid" not in json.loads((tmp_path / "plain" / "config.json").read_text())
     with pytest.raises(ConfigError, match="constant"):
-        config(grid_lr=(1e-3, 1e-4), agent=dataclasses.replace(AGENT, lr_schedule="linear"),
+        config(grid_learning_rate=(1e-3, 1e-4),
+               agent=dataclasses.replace(AGENT, lr_schedule="linear"),
                ).check()
 
 
 @pytest.mark.slow  # two short trainings: ~30 s alone, ~95 s on the loaded 2-core machine
 def test_lr_grid_equals_an_independent_run(tmp_path):
-    grid = config(grid_lr=(3e-3, 3e-4))
+    grid = config(grid_learning_rate=(3e-3, 3e-4))
     run(grid, tmp_path / "grid")
-    alone = config(agent=dataclasses.replace(AGENT, lr_start=3e-4))
+    alone = config(agent=dataclasses.replace(AGENT, learning_rate=3e-4))
     run(alone, tmp_path / "alone")
     for seed in range(2):  # pairs 2, 3 are lr 3e-4 with seeds 0, 1
         assert_same_records(records(tmp_path / "grid", 2 + seed), records(tmp_path / "alone",
@@ -89,12 +90,12 @@ def test_lr_grid_equals_an_independent_run(tmp_path):
 @pytest.mark.slow  # five short trainings, ~1.5 min
 def test_lr_and_reward_scale_grid_equals_independent_runs(tmp_path):
     lrs, scales = (3e-3, 3e-4), (1.0, 10.0)
-    grid = config(grid_lr=lrs, grid_reward_scale=scales)
+    grid = config(grid_learning_rate=lrs, grid_reward_scale=scales)
     run(grid, tmp_path / "grid")
     k = 0
     for lr in lrs:
         for rs in scales:
-            alone = config(agent=dataclasses.replace(AGENT, lr_start=lr, reward_scale=rs))
+            alone = config(agent=dataclasses.replace(AGENT, learning_rate=lr, reward_scale=rs))
             out = tmp_path / f"lr{lr}-rs{rs}"
             run(alone, out)
             for seed in range(grid.seeds):
@@ -113,11 +114,11 @@ def test_cli_values_become_the_grid():
 
     c = config_from_args(parser().parse_args(["--lr", "1e-3", "3e-4", "1e-4",
                                               "--reward-scale", "1", "10", "--seeds", "5"]))
-    assert c.grid_lr == (1e-3, 3e-4, 1e-4) and c.grid_reward_scale == (1.0, 10.0)
-    assert c.pairs == 30 and c.agent.lr_start == 1e-3
+    assert c.grid_learning_rate == (1e-3, 3e-4, 1e-4) and c.grid_reward_scale == (1.0, 10.0)
+    assert c.pairs == 30 and c.agent.learning_rate == 1e-3
     one = config_from_args(parser().parse_args(["--lr", "3e-4", "--reward-scale", "10"]))
-    assert one.grid_lr == () and one.grid_reward_scale == () and one.pairs == one.seeds
-    assert (one.agent.lr_start, one.agent.reward_scale) == (3e-4, 10.0)
+    assert one.grid_learning_rate == () and one.grid_reward_scale == () and one.pairs == one.seeds
+    assert (one.agent.learning_rate, one.agent.reward_scale) == (3e-4, 10.0)
     from experiments.minatar import config_from_args as minatar_config
     from experiments.minatar import parser as minatar_parser
 
@@ -133,8 +134,8 @@ def test_each_pair_trains_with_the_values_its_record_names():
     transition terminal the TD target is reward * scale, so the MSE loss is
     mean((Q(s, a) - r * scale)^2) from the parameters before it. Plants this caught: the
     grid values handed to the pairs in the wrong order (`pair_hypers` indexing values by
-    k % len(values)); the traced reward scale dropped in `make_update` (and not written by
-    `set_hypers`); a pair's seed index taken as k // values."""
+    k % len(values)); the traced reward scale dropped in `make_update` (and not started from
+    the pair's value by `make_optimizer`); a pair's seed index taken as k // values."""
     import jax
     import jax.numpy as jnp
 
@@ -144,7 +145,7 @@ def test_each_pair_trains_with_the_values_its_record_names():
     from qrl.train.jax_loop import init_pairs
 
     lrs, scales, seeds = (3e-3, 1e-3, 3e-4), (1.0, 10.0), 2
-    c = config(grid_lr=lrs, grid_reward_scale=scales, seeds=seeds, seed=7,
+    c = config(grid_learning_rate=lrs, grid_reward_scale=scales, seeds=seeds, seed=7,
                env=EnvConfig("CartPole-v1", "jax", num_envs=1))
     want = [(lrs[k // (len(scales) * seeds)], scales[(k // seeds) % len(scales)], k % seeds)
             for k in range(len(lrs) * len(scales) * seeds)]
@@ -152,7 +153,7 @@ def test_each_pair_trains_with_the_values_its_record_names():
 
     net = make_q_network(c.model, (4,), 2)
     agent = make_agent(c.agent, net, (4,), 1, traced=True)
-    state = init_pairs(agent.init, c, nested=False)
+    state = init_pairs(agent.init, c)
     B = c.agent.batch_size
     rng = np.random.default_rng(0)
     batch = Transition(jnp.asarray(rng.normal(size=(1, B, 4)), jnp.float32),

@@ -50,7 +50,7 @@ def test_groups_of_the_hybrids_and_a_classical_network():
 def test_one_optimizer_equals_an_adam_per_group_at_its_rate():
     params = _params(MINATAR, variant="C5D", arch="reupload", layers=2)["params"]
     rates = {"trunk": 1e-4, "angles": 1e-3, "circuit": 3e-2, "head": 1e-2}
-    agent = DDQNConfig(lr_schedule="constant", lr_start=1e-3, lr_trunk=rates["trunk"],
+    agent = DDQNConfig(lr_schedule="constant", learning_rate=1e-3, lr_trunk=rates["trunk"],
                        lr_circuit=rates["circuit"], lr_head=rates["head"])
     opt = make_optimizer(agent)
     state = opt.init(params)

@@ -285,7 +285,7 @@ def test_cleanqrl_protocol_maps_every_number_of_its_config():
         "linear", 1.0, 0.01, 100_000)
     assert (a.target, a.loss, a.optimizer, a.lr_schedule, a.train_freq) == (
         "dqn", "mse", "adam", "constant", 3)
-    assert (a.lr_start, a.lr_circuit, a.lr_input_scale, a.lr_output_scale) == (
+    assert (a.learning_rate, a.lr_circuit, a.lr_input_scale, a.lr_output_scale) == (
         1e-3, None, 1e-3, 0.1)
     assert (c.model.arch, c.model.qubits, c.model.layers) == ("pqc", 4, 5)
     assert c.model.input_scaling and c.model.output_scaling

@@ -122,15 +122,15 @@ def edit(folder: Path, part: str | None, key: str, value) -> RunConfig:
 
 def test_hand_edit_between_stop_and_resume_is_said_and_recorded(tmp_path, capsys):
     folder, _ = started(tmp_path)
-    edited = edit(folder, "agent", "lr_start", 1e-4)
+    edited = edit(folder, "agent", "learning_rate", 1e-4)
     start(edited, folder, resume=True, resolved=None)
     err = capsys.readouterr().err.splitlines()
-    assert err == ["config.json was edited since the last start: agent.lr_start 0.001 -> "
+    assert err == ["config.json was edited since the last start: agent.learning_rate 0.001 -> "
                    "0.0001; applying it (recorded in config_history.jsonl)"]
     history = [json.loads(line) for line in (folder / config_record.HISTORY).read_text()
                .splitlines()]
     assert [h["event"] for h in history] == ["start", "resume"]
-    assert history[1]["edited"] == {"agent.lr_start": [0.001, 0.0001]}
+    assert history[1]["edited"] == {"agent.learning_rate": [0.001, 0.0001]}
     start(edited, folder, resume=True, resolved=None)  # no new edit: nothing said
     assert capsys.readouterr().err == ""
 

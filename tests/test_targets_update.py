@@ -60,11 +60,12 @@ def test_td_loss_values_and_no_gradient_through_target():
 def test_config_defaults_released_and_static():
     paper, released = DDQNConfig(), DDQNConfig.released()
     assert (paper.gamma, paper.batch_size, paper.buffer_size) == (0.99, 32, 1_000_000)
-    assert (paper.target, paper.lr_start, paper.lr_end, paper.lr_schedule) == (
+    assert (paper.target, paper.learning_rate, paper.lr_end, paper.lr_schedule) == (
         "double", 1e-3, 1e-4, "linear")
     assert (paper.epsilon_schedule, paper.epsilon_decay, paper.epsilon_end) == (
         "multiplicative", 0.99, 0.01)
-    assert (released.target, released.lr_start, released.lr_schedule) == ("dqn", 3e-4, "constant")
+    assert (released.target, released.learning_rate, released.lr_schedule) == (
+        "dqn", 3e-4, "constant")
     assert (released.epsilon_schedule, released.epsilon_end, released.epsilon_duration) == (
         "linear", 0.02, 500_000)
     assert (released.target_update, released.tau, released.target_period) == (

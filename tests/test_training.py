@@ -90,7 +90,7 @@ def test_pqc_cleanqrl_resume_equals_uninterrupted(tmp_path):
 
 
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
-    agent = dataclasses.replace(AGENT, lr_start=1e30, learning_starts=250)  # inf is refused
+    agent = dataclasses.replace(AGENT, learning_rate=1e30, learning_starts=250)  # inf is refused
     config = cartpole_config(agent=agent, checkpoint_every_chunks=1)
     with pytest.raises(Diverged, match="NaN"):
         run(config, tmp_path / "nan")

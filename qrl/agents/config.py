@@ -43,7 +43,7 @@ class DDQNConfig:
     buffer_size: int = 1_000_000  # transitions (= frames for the frame buffer), per seed
     target: TargetKind = "double"  # "double": online argmax, target evaluates; "dqn": max
     loss: LossKind = "mse"  # "mse": (q - y)^2; "huber": delta 1
-    lr_start: float = 1e-3  # also the constant learning rate when lr_schedule="constant"
+    learning_rate: float = 1e-3  # also the constant learning rate when lr_schedule="constant"
     lr_end: float = 1e-4
     lr_decay_frames: int = 10_000_000  # emulator frames over which lr goes linearly to lr_end
     lr_schedule: LrScheduleKind = "linear"
@@ -63,8 +63,8 @@ class DDQNConfig:
     optimizer_eps: float | None = None  # Adam/RMSProp epsilon (None: optax's default)
     frame_skip: int = 4  # emulator frames per agent step
     reward_scale: float = 1.0  # rewards multiplied by this before the TD target (docs/model.md §8)
-    # Adam/RMSProp rates per layer group (qrl/agents/layer_groups.py); None: lr_start's
-    # schedule. A set one follows the same schedule, scaled by lr_<group> / lr_start.
+    # Adam/RMSProp rates per layer group (qrl/agents/layer_groups.py); None: learning_rate's
+    # schedule. A set one follows the same schedule, scaled by lr_<group> / learning_rate.
     lr_trunk: float | None = None    # the encoder's layers before its last Dense
     lr_angles: float | None = None   # the encoder's last Dense (the encoding angles)
     lr_circuit: float | None = None  # circuit weights (and input/output scales)
@@ -96,7 +96,7 @@ class DDQNConfig:
             raise ConfigError(f"DDQNConfig.reward_scale={self.reward_scale}; it must be > 0")
         if self.max_grad_norm is not None and self.max_grad_norm <= 0:
             raise ConfigError(f"DDQNConfig.max_grad_norm={self.max_grad_norm}; use > 0 or None")
-        for name in ("lr_start", "lr_end"):
+        for name in ("learning_rate", "lr_end"):
             in_range(f"agent.{name} (--lr/--lr-end)", getattr(self, name), 0.0, lo_open=True)
         for name in ("lr_trunk", "lr_angles", "lr_circuit", "lr_head", "lr_input_scale",
                      "lr_output_scale"):
@@ -121,7 +121,7 @@ class DDQNConfig:
         values = dict(
             target="dqn",
             lr_schedule="constant",
-            lr_start=3e-4,
+            learning_rate=3e-4,
             lr_end=3e-4,
             epsilon_schedule="linear",
             epsilon_start=1.0,
@@ -147,7 +147,7 @@ class DDQNConfig:
             optimizer="rmsprop",
             optimizer_eps=1e-5,
             lr_schedule="constant",
-            lr_start=2.5e-4,
+            learning_rate=2.5e-4,
             lr_end=2.5e-4,
             epsilon_schedule="linear",
             epsilon_start=1.0,
@@ -172,7 +172,7 @@ class DDQNConfig:
             gamma=0.99,
             optimizer="adam",
             lr_schedule="constant",
-            lr_start=1e-4,
+            learning_rate=1e-4,
             lr_end=1e-4,
             buffer_size=100_000,
             batch_size=64,

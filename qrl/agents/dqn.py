@@ -89,7 +89,7 @@ class Agent:
     net: QNetwork
     buffer: Buffer
     num_envs: int
-    init: Callable[[jax.Array], AgentState]
+    init: Callable[..., AgentState]  # (key, pair=None): see make_agent
     act: Callable[[Any, jax.Array, jax.Array, jax.Array], jax.Array]
     observe: Callable[[AgentState, Transition, jax.Array, jax.Array], AgentState]
     learn: Callable[[AgentState, jax.Array], AgentState]
@@ -116,10 +116,14 @@ def make_agent(config: DDQNConfig, net: QNetwork, obs_shape: tuple[int, ...],
     choose = jax.vmap(epsilon_greedy, in_axes=(0, 0, None, None))
     most = max_updates_per_step(E, cfg.train_freq)
 
-    def init(key: jax.Array) -> AgentState:
+    def init(key: jax.Array, pair: tuple[jax.Array, jax.Array] | None = None) -> AgentState:
+        """A fresh agent; `pair` (a grid pair's learning rate and reward scale, `traced`
+        only): the optimizer state starts from them (make_optimizer)."""
         k_net, key = jax.random.split(key)
         params = net.init(k_net, jnp.zeros((1, *obs_shape), obs_dtype))
-        return AgentState(init_train_state(params, optimizer), buffer.init(), key,
+        start = optimizer if pair is None else make_optimizer(cfg, cfg.frames_per_update(),
+                                                              traced, pair)
+        return AgentState(init_train_state(params, start), buffer.init(), key,
                           LearnStats.zeros())
 
     def act(params: Any, key: jax.Array, obs: jax.Array, epsilon: jax.Array) -> jax.Array:

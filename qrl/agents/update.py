@@ -29,18 +29,20 @@ class TrainState:
 
 
 def make_lr_schedule(config: DDQNConfig, frames_per_update: int | None = None) -> optax.Schedule:
-    """Learning rate per update: linear lr_start -> lr_end over lr_decay_frames, or constant."""
+    """Learning rate per update: linear learning_rate -> lr_end over lr_decay_frames, or
+    constant."""
     if config.lr_schedule == "constant":
-        return optax.constant_schedule(config.lr_start)
+        return optax.constant_schedule(config.learning_rate)
     fpu = config.frames_per_update() if frames_per_update is None else int(frames_per_update)
     if fpu <= 0:
         raise ValueError(f"frames_per_update={frames_per_update}; it must be a positive int")
     updates = max(1, round(config.lr_decay_frames / fpu))
-    return optax.linear_schedule(config.lr_start, config.lr_end, updates)
+    return optax.linear_schedule(config.learning_rate, config.lr_end, updates)
 
 
 def make_optimizer(
-    config: DDQNConfig, frames_per_update: int | None = None, traced: bool = False
+    config: DDQNConfig, frames_per_update: int | None = None, traced: bool = False,
+    pair: tuple[Any, Any] | None = None,
 ) -> optax.GradientTransformation:
     """Adam (or centered RMSProp) on the config's lr schedule (frames_per_update defaults to
     train_freq * frame_skip).
@@ -48,7 +50,9 @@ def make_optimizer(
     `lr_<group>` fields set a rate per layer group (qrl/agents/layer_groups.py). The current
     (base) learning rate is kept in `opt_state.hyperparams["learning_rate"]`. `traced`
     (a hyper-parameter grid, qrl/train/hyper_axis.py): the state also holds "reward_scale",
-    and a constant learning rate is a state value, so each seed of the axis has its own.
+    and a constant learning rate is a state value, so each pair of the axis has its own:
+    `pair` (learning rate, reward scale; traced values under vmap) is the one this state
+    starts from (left out: the config's; a decaying rate keeps its schedule).
     """
 
     rates = group_rates(config)
@@ -59,8 +63,8 @@ def make_optimizer(
             opt = optax.rmsprop(learning_rate, decay=0.95, centered=True, **eps)
         else:
             opt = optax.adam(learning_rate, **eps)
-        if rates:  # a rate per layer group: each group's step scaled by its rate / lr_start
-            opt = optax.chain(opt, scale_by_group(rates, config.lr_start))
+        if rates:  # a rate per group: each group's step scaled by its rate / learning_rate
+            opt = optax.chain(opt, scale_by_group(rates, config.learning_rate))
         if config.max_grad_norm is None:
             return opt
         return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), opt)
@@ -72,9 +76,9 @@ def make_optimizer(
             del reward_scale  # only carried in the state, read by `make_update`
             return build(learning_rate)
 
-        lr = config.lr_start if config.lr_schedule == "constant" else schedule
-        return optax.inject_hyperparams(build_traced)(learning_rate=lr,
-                                                      reward_scale=config.reward_scale)
+        rate, scale = pair if pair is not None else (config.learning_rate, config.reward_scale)
+        lr = rate if config.lr_schedule == "constant" else schedule
+        return optax.inject_hyperparams(build_traced)(learning_rate=lr, reward_scale=scale)
     return optax.inject_hyperparams(build)(learning_rate=schedule)
 
 

@@ -69,8 +69,9 @@ def summarize_folder(folder: Path, arm: Arm, process_wall: float | None = None,
     grid = run.config.get("grid")
     base = number(run.config.get("seed")) or 0
     if not isinstance(grid, list):
-        lr = run.config.get("agent", {}).get("lr_start") if isinstance(
-            run.config.get("agent"), dict) else None
+        agent = run.config.get("agent")
+        agent = agent if isinstance(agent, dict) else {}
+        lr = agent.get("learning_rate", agent.get("lr_start"))  # lr_start: before its rename
         grid = [{"lr": lr, "seed": int(base) + k} for k in range(len(last100))]
     if len(grid) != len(last100) or len(solved) != len(last100) or None in last100:
         raise ValueError(f"{folder}: results.json does not match its grid")

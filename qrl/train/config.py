@@ -87,6 +87,30 @@ def _defaults(obj: Any, names: tuple[str, ...]) -> Any:
     return dataclasses.replace(obj, **fields) if fields else obj
 
 
+RENAMED = {("agent", "lr_start"): "learning_rate", (None, "grid_lr"): "grid_learning_rate"}
+"""Saved fields' old names ((part, old name): new name): a config.json written before the
+rename still loads (docs/metrics.md lists them)."""
+
+
+def renamed(d: Any) -> Any:
+    """A saved config (`to_dict`'s form) with its fields' old names replaced by the new
+    ones (`RENAMED`); a name given both ways keeps the new one's value, the old dropped."""
+    if not isinstance(d, dict):
+        return d
+    d = dict(d)
+    for (part, old), new in RENAMED.items():
+        where = d if part is None else d.get(part)
+        if isinstance(where, dict) and old in where:
+            where = dict(where)
+            value = where.pop(old)
+            where.setdefault(new, value)
+            if part is None:
+                d = where
+            else:
+                d[part] = where
+    return d
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """Everything a run depends on; `total_frames` counts emulator frames (env steps for
@@ -107,7 +131,7 @@ class RunConfig:
     tensorboard: bool = True
     seed_axis: str = "auto"       # auto | vmap | map | unroll: host-loop updates (seed_axis.py)
     buffer_note: str = ""         # how the replay size was chosen (Atari: --buffer auto's line)
-    grid_lr: tuple[float, ...] = ()  # learning rates trained side by side (hyper_axis.py)
+    grid_learning_rate: tuple[float, ...] = ()  # rates trained side by side (hyper_axis.py)
     grid_reward_scale: tuple[float, ...] = ()  # reward scales trained side by side
 
     @property
@@ -142,25 +166,30 @@ class RunConfig:
         if not self.buffer_note:
             d.pop("buffer_note")
         d["variant"] = self.model.variant
-        if self.grid_lr or self.grid_reward_scale:
+        if self.grid_learning_rate or self.grid_reward_scale:
             from qrl.train.hyper_axis import grid_rows
 
             d["grid"] = grid_rows(self)  # pair k -> its lr, reward scale and seed index
         else:
-            del d["grid_lr"], d["grid_reward_scale"]  # a run without a grid: as before
+            del d["grid_learning_rate"], d["grid_reward_scale"]  # a run without a grid: as before
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RunConfig:
         """A RunConfig from `to_dict`'s form (a missing field takes its default; an unknown
-        field or a wrong type is a ConfigError); the top-level "resolved" is ignored."""
+        field or a wrong type is a ConfigError); the top-level "resolved" is ignored; a
+        field's old name (`RENAMED`) reads as its new one."""
+        return cls._from_dict(renamed(d))
+
+    @classmethod
+    def _from_dict(cls, d: dict[str, Any]) -> RunConfig:
         if not isinstance(d, dict):
             raise ConfigError(f"a run config must be a JSON object, got {type(d).__name__}")
         d = dict(d)
         d.pop("variant", None)
         d.pop("resolved", None)
         d.pop("grid", None)
-        for name in ("grid_lr", "grid_reward_scale"):
+        for name in ("grid_learning_rate", "grid_reward_scale"):
             if isinstance(d.get(name), list):
                 d[name] = tuple(d[name])
         parts = {}
@@ -253,14 +282,14 @@ class RunConfig:
         if self.seed_axis not in SEED_AXES:
             raise ConfigError(f"unknown --seed-axis {self.seed_axis!r}; valid: "
                              f"{', '.join(SEED_AXES)}")
-        if self.grid_lr and group_rates(self.agent):
+        if self.grid_learning_rate and group_rates(self.agent):
             raise ConfigError("per-layer rates (--lr-trunk/--lr-angles/--lr-circuit/--lr-head/"
                               "--lr-input-scale/--lr-output-scale) take one --lr; give one "
                               "value or drop them")
-        if self.grid_lr and self.agent.lr_schedule != "constant":
+        if self.grid_learning_rate and self.agent.lr_schedule != "constant":
             raise ConfigError("several --lr values train with constant learning rates; "
                               "drop --lr-end (or give one --lr)")
-        if any(not v > 0 for v in self.grid_lr + self.grid_reward_scale):
+        if any(not v > 0 for v in self.grid_learning_rate + self.grid_reward_scale):
             raise ConfigError("--lr and --reward-scale values must be > 0")
         if self.env.actions and self.env.serve:
             raise ConfigError("--serve presses FIRE; it cannot be used with --actions reduced")

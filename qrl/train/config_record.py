@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from qrl.errors import ConfigError
-from qrl.train.config import RunConfig
+from qrl.train.config import RunConfig, renamed
 from qrl.train.disk import naming
 
 HISTORY = "config_history.jsonl"
@@ -26,7 +26,7 @@ FROZEN = ("seeds", "seed", "env.", "model.", "agent.buffer_size", "agent.optimiz
 
 
 def flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """{"agent.lr_start": 1e-3, ...} from a nested dict."""
+    """{"agent.learning_rate": 1e-3, ...} from a nested dict."""
     out: dict[str, Any] = {}
     for key, value in d.items():
         if isinstance(value, dict):
@@ -81,7 +81,8 @@ def hand_edits(out: Path, config: RunConfig) -> dict[str, tuple[Any, Any]]:
     last = last_record(out)
     if last is None or last.get("sha256") == file_sha256(Path(out) / "config.json"):
         return {}
-    edits = changes(last["config"], json.loads(json.dumps(config.to_dict())))  # as saved
+    # as saved; a record written before a field's rename reads with the new name
+    edits = changes(renamed(last["config"]), json.loads(json.dumps(config.to_dict())))
     frozen = [k for k in edits if any(k == f or (f.endswith(".") and k.startswith(f))
                                       for f in FROZEN)]
     if frozen:

@@ -107,7 +107,7 @@ class HostStepper:
         self._cut = jax.jit(jax.vmap(lambda s: s.replace(buffer=agent.buffer.cut(s.buffer))),
                             donate_argnums=0)  # in place: no second copy of the buffer
         self._epsilon = jax.jit(jax.vmap(agent.epsilon, in_axes=(None, 0)))
-        self.state = shard_seeds(init_pairs(agent.init, config, nested=False), S)
+        self.state = shard_seeds(init_pairs(agent.init, config), S)
         self.obs = self.env.reset()
         self.first = np.ones(S * E, bool)
         self.episodes = np.zeros(S, np.int32)

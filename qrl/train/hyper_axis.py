@@ -3,10 +3,11 @@
 `--lr 1e-3 3e-4 --reward-scale 1 10 --seeds 5` trains 2 x 2 x 5 = 20 pairs in one process.
 Pair k has value index k // seeds (learning rates outer, reward scales inner) and seed
 k % seeds: its key, network init, envs (JAX loop) and evaluation keys are those of seed
-k % seeds of a run of that value alone. The values live in each pair's optimizer state
-(`optax.inject_hyperparams`, `make_optimizer(traced=True)`), so one jitted update serves
-every pair. A run without a grid (`RunConfig.grid_lr` and `grid_reward_scale` empty) has
-pairs = seeds and today's state layout, bit for bit.
+k % seeds of a run of that value alone. The values live in each pair's optimizer state,
+set where the agent builds it (`make_agent`'s `init(key, pair)`, `make_optimizer(traced=True,
+pair=...)`), so one jitted update serves every pair. A run without a grid
+(`RunConfig.grid_learning_rate` and `grid_reward_scale` empty) has pairs = seeds and
+today's state layout, bit for bit.
 """
 
 from __future__ import annotations
@@ -16,17 +17,15 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from qrl.agents.update import TrainState
-
 
 def has_grid(config: Any) -> bool:
     """True if the run trains a hyper-parameter grid (values traced per pair)."""
-    return bool(config.grid_lr or config.grid_reward_scale)
+    return bool(config.grid_learning_rate or config.grid_reward_scale)
 
 
 def grid_values(config: Any) -> list[tuple[float, float]]:
     """(learning rate, reward scale) of each value index, learning rates outer."""
-    lrs = config.grid_lr or (config.agent.lr_start,)
+    lrs = config.grid_learning_rate or (config.agent.learning_rate,)
     scales = config.grid_reward_scale or (config.agent.reward_scale,)
     return [(float(lr), float(rs)) for lr in lrs for rs in scales]
 
@@ -55,15 +54,3 @@ def pair_hypers(config: Any) -> tuple[jnp.ndarray, jnp.ndarray]:
     rows = [values[k // config.seeds] for k in range(pair_count(config))]
     return (jnp.asarray([r[0] for r in rows], jnp.float32),
             jnp.asarray([r[1] for r in rows], jnp.float32))
-
-
-def set_hypers(train: TrainState, lr: jnp.ndarray, reward_scale: jnp.ndarray,
-               constant_lr: bool) -> TrainState:
-    """One pair's train state with its learning rate (constant schedules only: a decaying
-    one is recomputed from the schedule) and reward scale written into the optimizer state."""
-    opt = train.opt_state
-    hyper = dict(opt.hyperparams)
-    if constant_lr:
-        hyper["learning_rate"] = jnp.asarray(lr, hyper["learning_rate"].dtype)
-    hyper["reward_scale"] = jnp.asarray(reward_scale, hyper["reward_scale"].dtype)
-    return train.replace(opt_state=opt._replace(hyperparams=hyper))

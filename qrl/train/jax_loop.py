@@ -18,7 +18,7 @@ from qrl.models.qnetwork import make_q_network
 from qrl.train.bookkeeping import diverged_seeds
 from qrl.train.config import RunConfig
 from qrl.train.driver import Advance, Episode, drive
-from qrl.train.hyper_axis import has_grid, pair_hypers, pair_seeds, set_hypers
+from qrl.train.hyper_axis import has_grid, pair_hypers, pair_seeds
 from qrl.train.sharding import shard_seeds
 
 
@@ -45,18 +45,14 @@ def eval_keys(config: RunConfig, seed: int) -> jax.Array:
     return keys if not has_grid(config) else keys[pair_seeds(config)]
 
 
-def init_pairs(init: Any, config: RunConfig, nested: bool = True) -> Any:
-    """`init(key)` over the run's pairs; with a grid each pair gets its lr and reward scale
-    (`nested`: the state holds its AgentState as `.agent`; else it is one)."""
+def init_pairs(init: Any, config: RunConfig) -> Any:
+    """`init(key)` over the run's pairs; with a grid `init(key, (lr, reward scale))`, each
+    pair's values (the agent starts its optimizer state from them, make_optimizer)."""
     if not has_grid(config):
         return jax.jit(jax.vmap(init))(seed_keys(config))
-    constant_lr = config.agent.lr_schedule == "constant"
 
     def one(key: jax.Array, lr: jax.Array, scale: jax.Array) -> Any:
-        state = init(key)
-        agent = state.agent if nested else state
-        agent = agent.replace(train=set_hypers(agent.train, lr, scale, constant_lr))
-        return state.replace(agent=agent) if nested else agent
+        return init(key, (lr, scale))
 
     return jax.jit(jax.vmap(one))(seed_keys(config), *pair_hypers(config))
 
@@ -73,10 +69,10 @@ class JaxStepper:
         env_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
         env_reset = jax.vmap(env.reset, in_axes=(0, None))
 
-        def init(key: jax.Array) -> SeedState:
+        def init(key: jax.Array, pair: Any = None) -> SeedState:
             k_env, key = jax.random.split(key)
             obs, env_state = env_reset(jax.random.split(k_env, E), env_params)
-            return SeedState(agent.init(key), env_state, obs, jnp.ones(E, bool),
+            return SeedState(agent.init(key, pair), env_state, obs, jnp.ones(E, bool),
                              jnp.zeros((), jnp.int32))
 
         def one_step(s: SeedState, t: jax.Array) -> tuple[SeedState, dict]:
