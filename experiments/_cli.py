@@ -12,6 +12,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from qrl.errors import ConfigError
 from qrl.train.control import Diverged, Interrupted
@@ -79,6 +80,25 @@ def start_run(config, out, resume: bool, note: str = "", from_step: int | None =
     preflight(config)
     extra = {} if from_step is None else {"from_step": from_step}
     return run(config, out, resume=resume, checked=True, announce=announce, **extra)
+
+
+def train_or_resume(p: argparse.ArgumentParser, argv: Sequence[str] | None,
+                    new_run: Callable[[argparse.Namespace], tuple[Any, Path, str]],
+                    args: argparse.Namespace | None = None) -> Path:
+    """A training CLI's main: `--resume R` continues R as saved in its config.json (any flag
+    but --resume and --from-step refused), else `new_run(args)` gives (config, run folder,
+    note); results.json's content printed as one JSON line. The run folder."""
+    from qrl.train.config import RunConfig
+
+    args = p.parse_args(argv) if args is None else args
+    if args.resume:
+        refuse_changes_on_resume(p, argv, allowed=("--resume", "--from-step"))
+        config, out, note = RunConfig.load(args.resume), args.resume, ""
+    else:
+        config, out, note = new_run(args)
+    print(json.dumps(start_run(config, out, resume=bool(args.resume), note=note,
+                               from_step=args.from_step)))
+    return Path(out)
 
 
 def _number(text: str, kind: type, what: str, ok: Callable[[float], bool]):

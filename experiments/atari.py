@@ -15,7 +15,7 @@ import json
 import sys
 from pathlib import Path
 
-from experiments._cli import guarded, refuse_changes_on_resume, start_run
+from experiments._cli import guarded, train_or_resume
 from experiments.options import Preset, agent_config, grid_options, part
 from experiments.options import model_config as table_model_config
 from qrl.agents.config import DDQNConfig
@@ -128,17 +128,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.dry_run:
         print(json.dumps(dry_run(args)))
         return 0
-    if args.resume:
-        refuse_changes_on_resume(p, argv, allowed=("--resume", "--from-step"))
-        out = args.resume
-        config = RunConfig.load(out)
-    else:
+
+    def new_run(args: argparse.Namespace) -> tuple[RunConfig, Path, str]:
         config = config_from_args(args)
         out = args.out or Path("runs") / f"{args.variant.lower()}-{args.game}"
-    note = "" if args.resume else config.buffer_note
-    results = start_run(config, out, resume=bool(args.resume), note=note,
-                        from_step=args.from_step)
-    print(json.dumps(results))
+        return config, out, config.buffer_note
+
+    out = train_or_resume(p, argv, new_run, args)
     print(f"run folder: {out}  (plot: python -m experiments.plot {out})", file=sys.stderr)
     return 0
 

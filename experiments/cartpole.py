@@ -13,10 +13,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from pathlib import Path
 
-from experiments._cli import guarded, refuse_changes_on_resume, start_run
+from experiments._cli import guarded, train_or_resume
 from experiments.options import (
     Preset,
     agent_config,
@@ -132,18 +131,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = parser()
-    args = p.parse_args(argv)
-    if args.resume:
-        refuse_changes_on_resume(p, argv, allowed=("--resume", "--from-step"))
-        out = args.resume
-        config = RunConfig.load(out)
-    else:
-        out = args.out
-        config = config_from_args(args)
-    results = start_run(config, out, resume=bool(args.resume),
-                        from_step=args.from_step)
-    print(json.dumps(results))
+    train_or_resume(parser(), argv, lambda args: (config_from_args(args), args.out, ""))
     return 0
 
 

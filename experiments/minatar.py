@@ -8,10 +8,9 @@ frame's channels and the action count come from gymnax.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from experiments._cli import guarded, refuse_changes_on_resume, start_run
+from experiments._cli import guarded, train_or_resume
 from experiments.options import Preset, agent_config, grid_options, model_config, part
 from qrl.agents.config import DDQNConfig
 from qrl.envs.jax_envs import MINATAR_GAMES, minatar_id, n_actions
@@ -63,17 +62,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = parser()
-    args = p.parse_args(argv)
-    if args.resume:
-        refuse_changes_on_resume(p, argv, allowed=("--resume", "--from-step"))
-        config = RunConfig.load(args.resume)
-        out = args.resume
-    else:
-        config = config_from_args(args)
-        out = args.out
-    print(json.dumps(start_run(config, out, resume=bool(args.resume),
-                        from_step=args.from_step)))
+    train_or_resume(parser(), argv, lambda args: (config_from_args(args), args.out, ""))
     return 0
 
 
