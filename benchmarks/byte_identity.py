@@ -12,7 +12,6 @@ of every checkpoint (dtype, shape and bytes); one line per case, exit 1 on any d
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -21,6 +20,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from benchmarks._help import parser
 
 SHORT = ["--seeds", "2", "--no-tensorboard"]
 CASES: dict[str, list[str]] = {
@@ -108,13 +109,15 @@ def differences(a: Path, b: Path) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.byte_identity",
-                                description=__doc__.split("\n\n")[0])
+    p = parser(__doc__)
     p.add_argument("before", type=Path, help="source tree of the reference runs")
     p.add_argument("after", type=Path, help="source tree compared with it")
     p.add_argument("--work", type=Path, required=True, help="folder of the run folders")
-    p.add_argument("--case", nargs="+", choices=list(CASES), default=list(CASES))
+    p.add_argument("--case", nargs="+", choices=list(CASES), default=list(CASES),
+                   help="the runs compared")
     args = p.parse_args(argv)
+    if args.before.resolve().name == args.after.resolve().name:
+        p.error("the two trees' folders need different names (they label the run folders)")
     failed = 0
     for case in args.case:
         folders = []
