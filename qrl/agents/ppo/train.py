@@ -80,7 +80,7 @@ def make_train(config: PPOConfig, env_name: str = "CartPole-v1",
     """`train(rng, lr=None) -> {"state": RunnerState, "metrics": {name: [num_updates]}}`:
     the PPO run of `model`'s actor and critic (policy.py) on `env_name`, for one seed.
     Metrics per round: update.METRICS, lr, episode_return (the mean return of the episodes
-    that finished during the round's rollout; 0 if none) and episodes (their number)."""
+    that finished during the round's rollout; NaN if none) and episodes (their number)."""
     model = ModelConfig(variant="mlp") if model is None else model
     env, env_params = make_jax_env(env_name, max_episode_steps)
     ac = make_actor_critic(model, env.observation_shape, env.n_actions, critic_variant,
@@ -102,8 +102,8 @@ def make_train(config: PPOConfig, env_name: str = "CartPole-v1",
         last_value = ac.value(s.learner.params, s.obs)
         learner, metrics = update(s.learner, got.rollout, last_value, k_update)
         n = got.finished.sum()
-        metrics |= {"episodes": n, "episode_return":
-                    got.episode_return.sum() / jnp.maximum(n, 1)}
+        mean = got.episode_return.sum() / jnp.maximum(n, 1)
+        metrics |= {"episodes": n, "episode_return": jnp.where(n > 0, mean, jnp.nan)}
         return RunnerState(learner, s.env_state, s.obs, key), metrics
 
     def train(rng: jax.Array, lr: jax.Array | float | None = None) -> dict[str, Any]:
