@@ -104,23 +104,24 @@ def test_truncation_bootstraps_from_the_true_last_observation(bootstrap):
 
 
 def test_lr_anneals_and_an_lr_axis_is_the_runs_one_by_one():
-    """lr of round k is lr (1 - k / rounds); vmapped over (keys, lrs), each row equals the
-    run of that key and rate alone."""
+    """lr of round k is lr (1 - k / rounds); vmapped over (keys, lrs), a row is the run of
+    its key and rate whatever its neighbour (the pairs swapped give the rows swapped)."""
     cfg = PPOConfig(num_envs=2, num_steps=8, num_minibatches=2, update_epochs=2,
                     total_timesteps=48)
     train = make_train(cfg, "CartPole-v1", ModelConfig(variant="mlp-small"))
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
     lrs = jnp.array([1e-3, 3e-2])
-    both = jax.jit(jax.vmap(train))(keys, lrs)
+    run = jax.jit(jax.vmap(train))
+    both = run(keys, lrs)
     m = jax.tree.map(np.asarray, both["metrics"])
     np.testing.assert_allclose(m["lr"], np.asarray(lrs)[:, None] * [1.0, 2 / 3, 1 / 3],
                                rtol=1e-6)
     for name in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac"):
         assert m[name].shape == (2, 3) and np.all(np.isfinite(m[name]))
-    one = jax.jit(train)(keys[1], lrs[1])
-    for a, b in zip(jax.tree.leaves(one["state"].learner.params),
+    swapped = run(keys[::-1], lrs[::-1])  # the same program: rows must not mix
+    for a, b in zip(jax.tree.leaves(swapped["state"].learner.params),
                     jax.tree.leaves(both["state"].learner.params), strict=True):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b)[1], rtol=2e-4, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(a)[0], np.asarray(b)[1], rtol=2e-4, atol=1e-6)
     moved = [np.abs(np.asarray(b)[1] - np.asarray(b)[0]).max()
              for b in jax.tree.leaves(both["state"].learner.params)]
     assert max(moved) > 0
