@@ -41,7 +41,8 @@ def bandit_rollout(ac, params, rewarded):
 @pytest.mark.parametrize("rewarded", [0, 1])
 def test_update_raises_the_probability_of_the_rewarded_action(rewarded):
     """After one PPO round, pi(rewarded | s) has risen on every observation. Planted: the
-    advantage's sign (in the loss); the ratio new over new (no policy gradient)."""
+    advantage's sign (in the loss). (A ratio exp(new - stop_gradient(new)) still rises: it
+    is the plain policy gradient; test_ppo_rules's hand-computed losses catch it.)"""
     ac = make_actor_critic(ModelConfig(variant="mlp-small"), (3,), 2)
     cfg = BANDIT.__class__(**{**BANDIT.__dict__, "ent_coef": 0.0})
     params = ac.init(jax.random.PRNGKey(1), jnp.zeros((1, 3)))
