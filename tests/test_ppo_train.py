@@ -162,3 +162,31 @@ def test_mlp_ppo_solves_cartpole_within_purejaxrls_budget():
     out = jax.block_until_ready(jax.jit(train)(jax.random.PRNGKey(0)))
     print(f"mlp PPO CartPole-v1: {time.perf_counter() - start:.0f} s with compile")
     assert solved_return(out["metrics"]) >= 475
+
+
+def test_group_lrs_scale_each_groups_step():
+    """CleanQRL's rates per group on the pqc actor and critic: Adam's first step is about
+    lr per parameter, so each group moves by its own rate (base lr 1e-4; input scales 3e-4,
+    weights 1e-3, output scales 1e-2). Planted: the scale groups not split off."""
+    ac = make_actor_critic(ModelConfig(variant="pqc", arch="pqc", layers=1, engine="pairs"),
+                           (4,), 2)
+    cfg = PPOConfig(num_envs=4, num_steps=8, num_minibatches=1, update_epochs=1,
+                    total_timesteps=32, lr=1e-4, anneal_lr=False, max_grad_norm=None,
+                    group_lrs=(("input_scale", 3e-4), ("circuit", 1e-3),
+                               ("output_scale", 1e-2)))
+    params = ac.init(jax.random.PRNGKey(1), jnp.zeros((1, 4)))
+    obs = jnp.asarray(np.random.default_rng(0).normal(size=(8, 4, 4)), jnp.float32)
+    action = (jnp.arange(32).reshape(8, 4) % 2).astype(jnp.int32)
+    logits, value = ac.apply(params, obs)
+    lp = jax.vmap(jax.vmap(log_prob))(logits, action)
+    rollout = Rollout(obs, action, lp, value, (action == 1).astype(jnp.float32),
+                      jnp.ones((8, 4), bool))
+    state, _ = jax.jit(make_update(ac, cfg))(init_state(params, cfg), rollout, jnp.zeros(4),
+                                             jax.random.PRNGKey(2))
+    for part in ("actor", "critic"):
+        step = {k: np.abs(np.asarray(state.params[part]["params"][k])
+                          - np.asarray(params[part]["params"][k])).max()
+                for k in ("input_scale", "circuit_weights", "output_scale")}
+        for k, rate in (("input_scale", 3e-4), ("circuit_weights", 1e-3),
+                        ("output_scale", 1e-2)):
+            assert rate * 0.5 < step[k] <= rate * 1.01, (part, step)

@@ -30,8 +30,17 @@ class PPOConfig:
     normalize_advantages: bool = True  # per minibatch
     bootstrap_truncated: bool = True  # a step-limit end adds gamma V(last obs) to its reward
     # (PureJaxRL treats it as terminal; False does that)
+    group_lrs: tuple[tuple[str, float], ...] = ()  # (layer group, rate) pairs, as DQN's
+    # lr_<group> (qrl/agents/layer_groups.py), e.g. CleanQRL's (("input_scale", 1e-3),
+    # ("circuit", 1e-3), ("output_scale", 0.1)); the others follow lr; all are annealed
 
     def __post_init__(self) -> None:
+        from qrl.agents.layer_groups import GROUPS
+
+        for group, rate in self.group_lrs:
+            if group not in GROUPS or not rate > 0:
+                raise ConfigError(f"ppo group_lrs: ({group!r}, {rate}) is not a layer group "
+                                  f"and a positive rate; groups: {', '.join(GROUPS)}")
         for name in ("num_envs", "num_steps", "total_timesteps", "update_epochs",
                      "num_minibatches"):
             value = getattr(self, name)

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -11,6 +12,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from qrl.agents.layer_groups import BASE_GROUPS, SCALE_GROUPS, layer_groups
 from qrl.agents.ppo.config import PPOConfig
 from qrl.agents.ppo.policy import ActorCritic
 from qrl.agents.ppo.rollout import Batch, Rollout, flat_batch, minibatches
@@ -38,12 +40,25 @@ class PPOState:
     lr: jax.Array      # the base learning rate (a state value: an lr axis can be vmapped)
 
 
+def group_labels(params: dict[str, Any], split: tuple[str, ...]) -> dict[str, Any]:
+    """Each leaf's layer group (layer_groups.py) in the actor and the critic; beta's:
+    "circuit"."""
+    return {k: "circuit" if k == "beta" else layer_groups(v, split) for k, v in params.items()}
+
+
 def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
-    """Global-norm clip, then Adam's direction (the rate is applied by `make_update`)."""
-    adam = optax.scale_by_adam(eps=config.adam_eps)
-    if config.max_grad_norm is None:
-        return adam
-    return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), adam)
+    """Global-norm clip, then Adam's direction (the rate is applied by `make_update`),
+    scaled per layer group by rate / lr where config.group_lrs names a group."""
+    parts = [optax.scale_by_adam(eps=config.adam_eps)]
+    if config.max_grad_norm is not None:
+        parts.insert(0, optax.clip_by_global_norm(config.max_grad_norm))
+    if config.group_lrs:
+        rates = dict(config.group_lrs)
+        split = tuple(g for g in SCALE_GROUPS if g in rates)
+        factors = {g: rates.get(g, config.lr) / config.lr for g in BASE_GROUPS + split}
+        parts.append(optax.multi_transform({g: optax.scale(f) for g, f in factors.items()},
+                                           functools.partial(group_labels, split=split)))
+    return optax.chain(*parts)
 
 
 def init_state(params: Any, config: PPOConfig, lr: jax.Array | float | None = None) -> PPOState:
