@@ -23,7 +23,7 @@ demo: $(STAMP)
 
 # On every core (pytest-xdist): the tests are single-threaded compiles and small programs.
 test: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow" -n auto
+	QRL_TEST_WARM_HOST=1 $(BIN)/python -m pytest -m "not slow" -n auto
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow -n auto

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 
 import numpy as np
@@ -28,6 +30,25 @@ def pytest_configure(config):
     config._qrl_xla_cache = path
     os.environ[_CACHE_ENV] = path
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")  # default 1 s
+    if os.environ.get(_WARM_ENV) and config.getoption("numprocesses", None):
+        _warm_host_engine()
+
+
+_WARM_ENV = "QRL_TEST_WARM_HOST"  # set by `make test`
+
+
+def _warm_host_engine() -> None:
+    """Compile the host engine's numba handlers (both precisions, in parallel) before the
+    xdist workers start, so that they load numba's cache instead of each compiling the same
+    handlers at once (minutes per precision on a fresh 2-core clone). A failure here is left
+    to the tests that use the engine to report."""
+    code = ("import numpy as np; from qrl.quantum.engines.host.host import _compiled; "
+            "_compiled(np.{})")
+    procs = [subprocess.Popen([sys.executable, "-c", code.format(real)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for real in ("float32", "float64")]
+    for proc in procs:
+        proc.wait()
 
 
 def pytest_unconfigure(config):

@@ -84,6 +84,7 @@ def fabricated_run(tmp_path, frames=12_345, sticky=0.0):
     return run, net, params
 
 
+@pytest.mark.slow  # an Atari training run first; the probe CLI test stays fast
 def test_load_q_function_reads_the_runs_network(tmp_path):
     run, net, params = fabricated_run(tmp_path)
     obs = np.random.default_rng(0).integers(0, 255, (3, 84, 84, 4), np.uint8)

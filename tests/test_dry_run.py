@@ -51,7 +51,8 @@ def b_p(cell: str) -> dict[str, int]:
     return {"breakout": b, "pong": p}
 
 
-@pytest.mark.parametrize("game", ["pong", "breakout"])
+# pong out of make test (CI time): the counts of both games are read from one table
+@pytest.mark.parametrize("game", [pytest.param("pong", marks=pytest.mark.slow), "breakout"])
 def test_dry_run_reports_every_variant(game):
     rows = doc_rows()
     for variant in (*PAPER_VARIANTS, "classical", "nature", "classical-small"):

@@ -116,7 +116,7 @@ INFO_KEYS = ("first", "valid", "episode_done", "episode_return", "episode_length
              "episode_frame_number", "raw_reward")
 
 
-@pytest.mark.parametrize("game", ["pong", "breakout"])
+@pytest.mark.parametrize("game", [pytest.param("pong", marks=pytest.mark.slow), "breakout"])
 def test_python_atari_env_matches_the_vector_env(game):
     """Same seeds, no-op starts off: rewards, flags and returns equal; frames equal up to the
     resize's rounding (one grey level at a few pixels), except the last frame of a truncated

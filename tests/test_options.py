@@ -131,6 +131,7 @@ def test_a_hand_edit_of_an_old_run_folder_names_only_the_edit(tmp_path):
     assert config_record.hand_edits(tmp_path, loaded) == {"eval_every_frames": (10_000, 500)}
 
 
+@pytest.mark.slow  # a training run; the renamed fields' loader is tested fast
 def test_an_old_run_folder_resumes_through_the_cli(tmp_path, capsys):
     """A run stopped, its config.json and history rewritten as the code before the rename
     wrote them (agent.lr_start), resumed with `--resume`: it finishes, says no edit, and

@@ -37,7 +37,8 @@ def test_patch_conv_is_flax_conv(shape, features, kernel, stride):
 @pytest.mark.parametrize("build,frame", [
     (lambda conv: make_classical("minatar", (10, 10, 4), 3, conv), (10, 10, 4)),
     (lambda conv: make_encoder("conv", "paper", (10, 10, 4), 72, conv), (10, 10, 4)),
-    (lambda conv: make_encoder("conv", "paper", (84, 84, 4), 72, conv), (84, 84, 4))])
+    pytest.param(lambda conv: make_encoder("conv", "paper", (84, 84, 4), 72, conv), (84, 84, 4),
+                 marks=pytest.mark.slow)])  # 84x84: CI time; 8x8/4 is tested at 21x21
 def test_conv_networks_agree_across_impls_under_seed_vmap(build, frame):
     """Identical parameter trees and initial values; outputs and gradients agree when two
     seeds' networks are vmapped (the MinAtar loop's layout, where PatchConv pays)."""

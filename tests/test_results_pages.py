@@ -45,6 +45,7 @@ def test_every_table_has_its_markers_in_the_repository_pages():
         assert text.index(start) < text.index(end)
 
 
+@pytest.mark.slow  # a real training run; the page's table is tested from fixtures in the fast suite
 def test_quick_run_rewrites_the_table_from_a_real_run(tmp_path):
     docs = tmp_path / "docs"
     docs.mkdir()

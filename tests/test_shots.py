@@ -181,7 +181,7 @@ def test_hardware_bill_by_hand():
     assert hardware_bill(agent, None, None, 2, 10, [0])["executions_total"] == 0
 
 
-@pytest.mark.parametrize("arch", ["paper", "released"])
+@pytest.mark.parametrize("arch", ["paper", pytest.param("released", marks=pytest.mark.slow)])
 def test_shift_rule_on_exact_counts_is_the_exact_gradient(monkeypatch, arch):
     """With the draw replaced by its expectation (counts = N p), the shifted circuits'
     readouts are exact, so the shift rule must give jax.grad of the statevector readouts to
