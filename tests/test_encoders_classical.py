@@ -74,7 +74,12 @@ def case_id(case: tuple) -> str:
     return f"{kind}-{arch}-{'x'.join(map(str, shape))}"
 
 
-@pytest.mark.parametrize(("kind", "arch", "shape"), ENCODER_CASES, ids=map(case_id, ENCODER_CASES))
+# the released 84x84 encoders out of make test (CI time): the paper's and both at 10x10 stay
+SLOW_CASES = [pytest.param(*c, marks=pytest.mark.slow) if c[1] == "released" and c[2] == ATARI
+              else c for c in ENCODER_CASES]
+
+
+@pytest.mark.parametrize(("kind", "arch", "shape"), SLOW_CASES, ids=map(case_id, ENCODER_CASES))
 def test_encoder_outputs_and_gradients(kind, arch, shape):
     n = 72 if arch == "paper" else 48
     model = make_encoder(kind, arch, shape, n)

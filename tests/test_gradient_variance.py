@@ -166,6 +166,7 @@ def test_deep_mcclean_reaches_the_two_design_limit():
     assert float(two_design_variance(2)) == pytest.approx(4 / 45)  # d / (3 (d^2 - 1)), d = 4
 
 
+@pytest.mark.slow  # CI time: a small study; the CLI's own run stays fast
 def test_small_study_random_circuit_slope_is_negative():
     logs = []
     rows = run_study(["mcclean", "released"], [2, 3], 200, depth=20, progress=False,

@@ -34,7 +34,8 @@ def test_readouts_match_cirq(arch, n, actions, output):
         np.testing.assert_allclose(out[b], ref, atol=1e-4)
 
 
-@pytest.mark.parametrize("arch,n,actions,output", CASES[1:4])
+@pytest.mark.parametrize("arch,n,actions,output", [  # the released cases: CI time
+    CASES[1], *(pytest.param(*c, marks=pytest.mark.slow) for c in CASES[2:4])])
 def test_gradients_match_backprop_under_vmap(arch, n, actions, output):
     """Two seeds vmapped (the training loops' layout): the host adjoint's gradient of a
     weighted sum of readouts equals jax.grad through the pairs engine, per seed."""

@@ -9,7 +9,8 @@ from flax import linen as nn
 from qrl.models.initializers import glorot_uniform
 
 
-@pytest.mark.parametrize("shape", [(256, 32), (3, 5, 6), (8, 8, 4, 8), (2, 3, 3, 16, 16)])
+@pytest.mark.parametrize("shape", [(256, 32), (3, 5, 6), (8, 8, 4, 8),
+                                   pytest.param((2, 3, 3, 16, 16), marks=pytest.mark.slow)])
 def test_glorot_uniform_equals_flax(shape):
     key = jax.random.key(11)
     ours = np.asarray(glorot_uniform()(key, shape, jnp.float32))

@@ -136,7 +136,8 @@ def check_forward(variant: str, arch: str, actions: int) -> None:
     np.testing.assert_allclose(q[0], z, atol=1e-4)
 
 
-@pytest.mark.parametrize("variant,arch,actions", FORWARDS)
+@pytest.mark.parametrize("variant,arch,actions", [
+    FORWARDS[0], pytest.param(*FORWARDS[1], marks=pytest.mark.slow), FORWARDS[2]])
 def test_real_forward_on_uint8_frames_is_finite(variant, arch, actions):
     check_forward(variant, arch, actions)
 

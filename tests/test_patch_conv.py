@@ -13,7 +13,9 @@ from qrl.models.patch_conv import PatchConv
 
 
 @pytest.mark.parametrize("shape,features,kernel,stride", [
-    ((2, 10, 10, 4), 16, 3, 1), ((3, 8, 8, 16), 16, 4, 2), ((2, 21, 21, 3), 8, 8, 4),
+    # CI time: the 8x8/4 conv and an odd frame stay in make test
+    pytest.param((2, 10, 10, 4), 16, 3, 1, marks=pytest.mark.slow),
+    pytest.param((3, 8, 8, 16), 16, 4, 2, marks=pytest.mark.slow), ((2, 21, 21, 3), 8, 8, 4),
     ((1, 9, 11, 2), 5, 3, 2)])
 def test_patch_conv_is_flax_conv(shape, features, kernel, stride):
     x = jax.random.normal(jax.random.PRNGKey(0), shape)
@@ -36,7 +38,8 @@ def test_patch_conv_is_flax_conv(shape, features, kernel, stride):
 
 @pytest.mark.parametrize("build,frame", [
     (lambda conv: make_classical("minatar", (10, 10, 4), 3, conv), (10, 10, 4)),
-    (lambda conv: make_encoder("conv", "paper", (10, 10, 4), 72, conv), (10, 10, 4)),
+    pytest.param(lambda conv: make_encoder("conv", "paper", (10, 10, 4), 72, conv), (10, 10, 4),
+                 marks=pytest.mark.slow),
     pytest.param(lambda conv: make_encoder("conv", "paper", (84, 84, 4), 72, conv), (84, 84, 4),
                  marks=pytest.mark.slow)])  # 84x84: CI time; 8x8/4 is tested at 21x21
 def test_conv_networks_agree_across_impls_under_seed_vmap(build, frame):

@@ -89,6 +89,7 @@ def test_pqc_cleanqrl_resume_equals_uninterrupted(tmp_path):
         agent=agent, env=EnvConfig("CartPole-v1", "jax", num_envs=1), total_frames=400))
 
 
+@pytest.mark.slow  # CI time; test_crash_resume's NaN-stop tests stay fast
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
     agent = dataclasses.replace(AGENT, learning_rate=1e30, learning_starts=250)  # inf is refused
     config = cartpole_config(agent=agent, checkpoint_every_chunks=1)
