@@ -38,6 +38,9 @@ def guarded(main: Callable[[], int | None]) -> None:
     except Interrupted as err:
         print(f"interrupted: {err}", file=sys.stderr)
         raise SystemExit(130) from None
+    except BrokenPipeError:  # the reader left (`... | head`): stop quietly, as a shell tool
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        raise SystemExit(141) from None
     except KeyboardInterrupt:
         print("interrupted: stopped at once (Ctrl-C); the checkpoints already written are "
               "intact (each is checked on --resume): continue with --resume", file=sys.stderr)

@@ -211,3 +211,16 @@ def test_a_stop_and_a_divergence_keep_their_exit_status(capsys):
         with pytest.raises(SystemExit) as exit_:
             guarded(main)
         assert exit_.value.code == code
+
+
+def test_a_reader_that_leaves_early_gets_no_traceback():
+    """`python -m experiments.study list | head -1`: the pipe closes before the tool has
+    written; it stops quietly (exit 141, as shell tools do), no traceback, no 'Exception
+    ignored' at exit."""
+    proc = subprocess.Popen([sys.executable, "-m", "experiments.study", "list", "--study",
+                             "answers-that-hold"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, cwd=Path(__file__).resolve().parents[1])
+    proc.stdout.close()  # the reader is gone before the first line
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert err == "", err
