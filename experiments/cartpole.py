@@ -7,6 +7,11 @@ The whole loop is jitted (gymnax CartPole inside `lax.scan`, vmapped over seeds)
 `--variant pqc --layers 5` is the pure quantum Q-network (docs/model.md section 9: the
 observation straight into a 4-qubit circuit); `--protocol cleanqrl` trains it as CleanQRL's
 CartPole benchmark does (1 env, 200k steps, plain DQN, an Adam rate per parameter group).
+
+`--algo ppo` trains a policy instead (clipped PPO, PureJaxRL's CartPole settings: 4 envs,
+rollouts of 128 steps, 500k steps; docs/model.md section 10): `--variant pqc` is the circuit
+actor (logits = output scale x <Z_a>) and circuit critic, `--critic mlp` a classical critic;
+`--algo ppo --help` lists its options.
 """
 
 from __future__ import annotations
@@ -19,12 +24,15 @@ from experiments._cli import guarded, train_or_resume
 from experiments.options import (
     Preset,
     agent_config,
+    algo_parser,
     grid_options,
     model_config,
     part,
+    ppo_agent_config,
     protocol_args,
 )
 from qrl.agents.config import DDQNConfig
+from qrl.agents.ppo.config import PPOConfig
 from qrl.errors import ConfigError
 from qrl.models.classical import VECTOR_NETWORKS
 from qrl.models.pqc import PQC
@@ -84,8 +92,26 @@ PRESET = Preset("cartpole", protocols=PROTOCOLS, defaults={
 """CartPole's options: the table's (experiments/options.py) with these defaults."""
 
 
-def parser() -> argparse.ArgumentParser:
-    return PRESET.parser("python -m experiments.cartpole", __doc__)
+CARTPOLE_PPO = PPOConfig()  # PureJaxRL's CartPole-v1 config (its ppo.py)
+CARTPOLE_PPO_STEPS = CARTPOLE_PPO.total_timesteps
+
+PPO_PRESET = Preset("cartpole", algo="ppo", defaults={
+    "--variant": "mlp", "--out": Path("runs/cartpole"), "--steps": CARTPOLE_PPO_STEPS,
+    "--envs": CARTPOLE_PPO.num_envs, "--lr": CARTPOLE_PPO.lr}, helps={
+    "--variant": "the actor's (and critic's) model: pqc (the circuit actor and critic, "
+                 "docs/model.md section 10), mlp, mlp-small, or a hybrid {D|C}<qubits>D",
+    "--arch": "circuit of a hybrid variant; --variant pqc reads the default as pqc",
+    "--steps": "env steps per seed (all envs)", "--envs": "parallel envs per seed",
+    "--qubits": PRESET.helps["--qubits"], "--reupload": PRESET.helps["--reupload"],
+    "--lr": "Adam's learning rate; several values train side by side (vmapped)"})
+"""CartPole's options under --algo ppo."""
+
+PRESETS = {"dqn": PRESET, "ppo": PPO_PRESET}
+PROG = "python -m experiments.cartpole"
+
+
+def parser(algo: str = "dqn") -> argparse.ArgumentParser:
+    return PRESETS[algo].parser(PROG, __doc__)
 
 
 def protocol_agent(args: argparse.Namespace) -> tuple[DDQNConfig, int, int]:
@@ -102,11 +128,24 @@ def protocol_agent(args: argparse.Namespace) -> tuple[DDQNConfig, int, int]:
 def model_from_args(args: argparse.Namespace) -> ModelConfig:
     """The ModelConfig; --variant pqc runs --arch pqc on 4 qubits (one per observation
     number) with its input and output scaling always on, and config.json says so."""
+    preset = PRESETS[getattr(args, "algo", "dqn")]
     pqc = parse_variant(args.variant).pqc
     arch = PQC if pqc and args.arch == "paper" else args.arch
-    return model_config(args, PRESET, arch=arch, qubits=args.qubits or (
+    return model_config(args, preset, arch=arch, qubits=args.qubits or (
         CARTPOLE_OBS if pqc else None), output_scaling=args.output_scaling or pqc,
         input_scaling=args.input_scaling or pqc)
+
+
+def ppo_config_from_args(args: argparse.Namespace) -> RunConfig:
+    """A PPO run's config from the parsed --algo ppo flags (checked)."""
+    config = RunConfig(
+        env=EnvConfig(name="CartPole-v1", **part(args, PPO_PRESET, "env")),
+        model=model_from_args(args), agent=ppo_agent_config(CARTPOLE_PPO, args, PPO_PRESET),
+        algo="ppo", total_frames=args.steps, eval_episodes=10, eval_max_steps=500,
+        checkpoint_every_chunks=10, tensorboard=not args.no_tensorboard,
+        **part(args, PPO_PRESET, "run"), **grid_options(args))
+    config.check()
+    return config
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
@@ -114,6 +153,8 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     if not variant.has_circuit and variant.name not in VECTOR_NETWORKS:
         raise ConfigError(f"CartPole takes hybrid variants, 'mlp' or 'mlp-small' (classical), "
                           f"or 'pqc', not {variant.name!r}")
+    if getattr(args, "algo", "dqn") == "ppo":
+        return ppo_config_from_args(args)
     if args.protocol == "cleanqrl" and not variant.pqc:
         raise ConfigError(f"--protocol cleanqrl is CleanQRL's benchmark of its quantum DQN "
                           f"(--variant pqc), not of {variant.name}; use --variant pqc or "
@@ -131,7 +172,8 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
-    train_or_resume(parser(), argv, lambda args: (config_from_args(args), args.out, ""))
+    p, _ = algo_parser(PRESETS, PROG, __doc__, argv)
+    train_or_resume(p, argv, lambda args: (config_from_args(args), args.out, ""))
     return 0
 
 

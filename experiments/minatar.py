@@ -3,6 +3,9 @@ circuit path can be seen learning in minutes: `python -m experiments.minatar --v
 
 `--game` picks asterix, breakout (the default), freeway, seaquest or space_invaders; the
 frame's channels and the action count come from gymnax.
+
+`--algo ppo` trains a policy instead (clipped PPO: an actor and a critic of --variant's
+model, docs/model.md section 10); `--algo ppo --help` lists its options.
 """
 
 from __future__ import annotations
@@ -11,8 +14,17 @@ import argparse
 from pathlib import Path
 
 from experiments._cli import guarded, train_or_resume
-from experiments.options import Preset, agent_config, grid_options, model_config, part
+from experiments.options import (
+    Preset,
+    agent_config,
+    algo_parser,
+    grid_options,
+    model_config,
+    part,
+    ppo_agent_config,
+)
 from qrl.agents.config import DDQNConfig
+from qrl.agents.ppo.config import PPOConfig
 from qrl.envs.jax_envs import MINATAR_GAMES, minatar_id, n_actions
 from qrl.errors import ConfigError
 from qrl.models.variants import parse_variant
@@ -39,8 +51,23 @@ PRESET = Preset("minatar", protocols={"": MINATAR_AGENT}, defaults={
 """MinAtar's options: the table's (experiments/options.py) with these defaults."""
 
 
-def parser() -> argparse.ArgumentParser:
-    return PRESET.parser("python -m experiments.minatar", __doc__)
+MINATAR_PPO = PPOConfig()  # PureJaxRL's defaults; the envs and steps are the run's
+
+PPO_PRESET = Preset("minatar", algo="ppo", defaults={
+    "--variant": "minatar", "--seeds": 3, "--steps": 60_000, "--envs": 4,
+    "--out": Path("runs/minatar"), "--lr": MINATAR_PPO.lr}, helps={
+    "--game": PRESET.helps["--game"],
+    "--variant": "the actor's (and critic's) model: a hybrid {D|C}<qubits>D, minatar, "
+                 "minatar-small or classical-small",
+    "--steps": "env steps per seed (all envs)", "--envs": "parallel envs per seed"})
+"""MinAtar's options under --algo ppo."""
+
+PRESETS = {"dqn": PRESET, "ppo": PPO_PRESET}
+PROG = "python -m experiments.minatar"
+
+
+def parser(algo: str = "dqn") -> argparse.ArgumentParser:
+    return PRESETS[algo].parser(PROG, __doc__)
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
@@ -51,6 +78,16 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
                          f", not {variant.name!r}")
     game = minatar_id(args.game)
     n_actions(game)  # a game the installed gymnax cannot run fails here, before the run
+    if getattr(args, "algo", "dqn") == "ppo":
+        config = RunConfig(
+            env=EnvConfig(name=game, backend="jax", **part(args, PPO_PRESET, "env")),
+            model=model_config(args, PPO_PRESET),
+            agent=ppo_agent_config(MINATAR_PPO, args, PPO_PRESET), algo="ppo",
+            total_frames=args.steps, eval_episodes=10, eval_max_steps=1_000,
+            tensorboard=not args.no_tensorboard, **part(args, PPO_PRESET, "run"),
+            **grid_options(args))
+        config.check()
+        return config
     config = RunConfig(
         env=EnvConfig(name=game, backend="jax", **part(args, PRESET, "env")),
         model=model_config(args, PRESET),
@@ -62,7 +99,8 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
-    train_or_resume(parser(), argv, lambda args: (config_from_args(args), args.out, ""))
+    p, _ = algo_parser(PRESETS, PROG, __doc__, argv)
+    train_or_resume(p, argv, lambda args: (config_from_args(args), args.out, ""))
     return 0
 
 

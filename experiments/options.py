@@ -38,12 +38,28 @@ from qrl.train.seed_axis import SEED_AXES
 
 ENVS = ("cartpole", "minatar", "atari")
 VECTOR, FRAMES = ("cartpole", "minatar"), ("minatar", "atari")
-ALGOS = ("dqn",)
+ALGOS = ("dqn", "ppo")
+DQN, PPO = ("dqn",), ("ppo",)
+ALGO_NAMES = {"dqn": "DQN", "ppo": "PPO"}
+PPO_CRITICS = ("same", "mlp", "mlp-small", "minatar", "minatar-small")
+"""--critic: the actor's model with one output (same), or a classical network."""
 
 
 def buffer_size(text: str) -> int | str:
     """argparse type: "auto" or a positive integer."""
     return "auto" if text == "auto" else positive(text)
+
+
+def positive_or_off(text: str) -> float | None:
+    """argparse type: "off" (None) or a finite number > 0."""
+    return None if text == "off" else positive_float(text)
+
+
+def on_off(text: str) -> bool:
+    """argparse type: "on" or "off"."""
+    if text not in ("on", "off"):
+        raise argparse.ArgumentTypeError(f"expected on or off, got {text!r}")
+    return text == "on"
 
 
 @dataclass(frozen=True)
@@ -63,14 +79,19 @@ class Option:
     field: str | None = None
     protocol: bool = False
     envs: tuple[str, ...] = ENVS
-    algos: tuple[str, ...] = ALGOS
+    algos: tuple[str, ...] = DQN
     dest: str | None = None
     metavar: str | None = None
+    algo_fields: tuple[tuple[str, str | None], ...] = ()  # (algo, field): another field there
 
     @property
     def name(self) -> str:
         """The parsed value's attribute."""
         return self.dest or self.flag.lstrip("-").replace("-", "_")
+
+    def field_for(self, algo: str) -> str | None:
+        """The config field the option sets in a run of `algo`."""
+        return dict(self.algo_fields).get(algo, self.field)
 
 
 LAYER_GROUPS = {"trunk": "the encoder's layers before its last Dense",
@@ -84,24 +105,31 @@ LAYER_GROUPS = {"trunk": "the encoder's layers before its last Dense",
 
 LAYER_LR_OPTIONS = tuple(
     Option(f"--lr-{group.replace('_', '-')}", type=positive_float, field=f"agent.lr_{group}",
+           algos=ALGOS, algo_fields=(("ppo", None),),
            help=f"learning rate of {what}; left out: "
                 f"{'--lr-circuit, else --lr' if group.endswith('_scale') else '--lr'}")
     for group, what in LAYER_GROUPS.items())
 
 OPTIONS: tuple[Option, ...] = (
-    Option("--game", default="breakout", envs=FRAMES),
-    Option("--variant", field="model.variant"),
-    Option("--arch", default="paper", choices=ARCHITECTURES, field="model.arch"),
+    Option("--algo", default="dqn", choices=ALGOS, envs=VECTOR, algos=ALGOS,
+           help="learning algorithm: dqn (the paper's Double DQN) or ppo (clipped PPO with "
+                "an actor and a critic of --variant's model); --algo ppo --help lists PPO's "
+                "options"),
+    Option("--game", algos=ALGOS, default="breakout", envs=FRAMES),
+    Option("--variant", algos=ALGOS, field="model.variant"),
+    Option("--arch", algos=ALGOS, default="paper", choices=ARCHITECTURES,
+           field="model.arch"),
     Option("--protocol", envs=("cartpole", "atari")),
-    Option("--symbol-order", default="circuit", choices=SYMBOL_ORDERS,
+    Option("--symbol-order", algos=ALGOS, default="circuit", choices=SYMBOL_ORDERS,
            field="model.symbol_order",
            help="tfq_sorted: the released code's string-sorted symbol binding"),
-    Option("--seeds", type=positive, default=5, field="run.seeds"),
-    Option("--seed", type=nonnegative, default=0, field="run.seed", help="base seed"),
-    Option("--steps", type=positive, envs=VECTOR),
+    Option("--seeds", algos=ALGOS, type=positive, default=5, field="run.seeds"),
+    Option("--seed", algos=ALGOS, type=nonnegative, default=0, field="run.seed",
+           help="base seed"),
+    Option("--steps", algos=ALGOS, type=positive, envs=VECTOR),
     Option("--frames", type=positive, default=10_000_000, envs=("atari",),
            help="emulator frames/seed"),
-    Option("--envs", type=positive, field="env.num_envs"),
+    Option("--envs", algos=ALGOS, type=positive, field="env.num_envs"),
     Option("--env", default="jax", choices=("jax", "gymnasium"), field="env.backend",
            envs=("cartpole",)),
     Option("--sticky", type=probability, default=0.0, field="env.sticky", envs=("atari",),
@@ -118,34 +146,38 @@ OPTIONS: tuple[Option, ...] = (
                 "checkpointed, so --resume continues the games exactly"),
     Option("--actions", default="all", choices=("all", "reduced"), envs=("atari",),
            help="reduced: the agent picks among NOOP, RIGHT, LEFT (Pong, docs/model.md §8)"),
-    Option("--diff", choices=DIFF_METHODS,
+    Option("--diff", algos=ALGOS, choices=DIFF_METHODS,
            help="circuit gradient; left out: adjoint, or parameter_shift with --shots (the "
                 "only rule that works on sampled readouts)"),
-    Option("--qubits", type=positive, field="model.qubits",
+    Option("--qubits", algos=ALGOS, type=positive, field="model.qubits",
            help="override the variant's qubit count"),
-    Option("--reupload", switch=True, field="model.reupload", envs=("cartpole", "atari"),
+    Option("--reupload", algos=ALGOS, switch=True, field="model.reupload",
+           envs=("cartpole", "atari"),
            help="data re-uploading"),
     Option("--identity-init", switch=True, field="model.identity_init", envs=("atari",),
            help="identity-block init"),
-    Option("--output-scaling", switch=True, field="model.output_scaling",
+    Option("--output-scaling", algos=ALGOS, switch=True, field="model.output_scaling",
            help="trainable <Z> scaling"),
-    Option("--layers", type=positive, default=5, field="model.layers",
+    Option("--layers", algos=ALGOS, type=positive, default=5, field="model.layers",
            help="re-uploading layers L, 1 to 1,000 (deeper circuits do not fit in memory to "
                 "build; --arch reupload; default %(default)s)"),
-    Option("--init", default="auto", choices=CIRCUIT_INITS, field="model.init",
+    Option("--init", algos=ALGOS, default="auto", choices=CIRCUIT_INITS,
+           field="model.init",
            help="circuit weights: uniform(0, 2pi) or near-identity N(0, (0.01 pi)^2); auto "
                 "(default): near-identity for --arch reupload, else uniform"),
-    Option("--encoder-activation", default="linear", choices=ENCODER_ACTIVATIONS,
+    Option("--encoder-activation", algos=ALGOS, default="linear",
+           choices=ENCODER_ACTIVATIONS,
            field="model.encoder_activation",
            help="the encoder's last activation (--arch reupload)"),
-    Option("--input-scaling", switch=True, field="model.input_scaling",
+    Option("--input-scaling", algos=ALGOS, switch=True, field="model.input_scaling",
            help="a trainable scale per encoding angle, initialised 1"),
     Option("--reward-scale", type=positive_float, many=True, default=[1.0],
            field="agent.reward_scale",
            help="rewards times c before the TD target; several values train side by side, "
                 "vmapped with the seeds"),
     Option("--lr", type=positive_float, many=True, field="agent.learning_rate",
-           protocol=True, dest="learning_rate", metavar="LR",
+           protocol=True, dest="learning_rate", metavar="LR", algos=ALGOS,
+           algo_fields=(("ppo", "agent.lr"),),
            help="learning rate; several values train side by side (vmapped)"),
     Option("--lr-end", type=positive_float, envs=VECTOR,
            help="decay the learning rate linearly from --lr to this over the run"),
@@ -170,17 +202,48 @@ OPTIONS: tuple[Option, ...] = (
                 "that fits"),
     Option("--learning-starts", type=positive, envs=("atari",),
            help="transitions before learning"),
+    Option("--num-steps", type=positive, default=128, field="agent.num_steps", envs=VECTOR,
+           algos=PPO, help="vector steps per rollout (each of the --envs envs steps this "
+                           "many times, then the update)"),
+    Option("--update-epochs", type=positive, default=4, field="agent.update_epochs",
+           envs=VECTOR, algos=PPO, help="passes over each rollout"),
+    Option("--minibatches", type=positive, default=4, field="agent.num_minibatches",
+           envs=VECTOR, algos=PPO, help="minibatches per pass (divides --envs x --num-steps)"),
+    Option("--gae-lambda", type=probability, default=0.95, field="agent.gae_lambda",
+           envs=VECTOR, algos=PPO, help="GAE's lambda"),
+    Option("--clip-eps", type=positive_float, default=0.2, field="agent.clip_eps",
+           envs=VECTOR, algos=PPO, help="the policy ratio's clip range"),
+    Option("--value-clip", type=positive_or_off, default=0.2, field="agent.clip_value",
+           envs=VECTOR, algos=PPO, help="the value loss's clip range, or off"),
+    Option("--vf-coef", type=nonnegative_float, default=0.5, field="agent.vf_coef",
+           envs=VECTOR, algos=PPO, help="the value loss's weight"),
+    Option("--ent-coef", type=nonnegative_float, default=0.01, field="agent.ent_coef",
+           envs=VECTOR, algos=PPO, help="the entropy bonus's weight"),
+    Option("--max-grad-norm", type=positive_or_off, default=0.5, field="agent.max_grad_norm",
+           envs=VECTOR, algos=PPO, help="clip the gradient's global norm to this, or off"),
+    Option("--anneal-lr", type=on_off, default="on", field="agent.anneal_lr", envs=VECTOR,
+           algos=PPO, metavar="{on,off}", help="anneal the learning rate linearly to 0"),
+    Option("--critic", default="same", choices=PPO_CRITICS, field="agent.critic",
+           envs=VECTOR, algos=PPO,
+           help="the critic: --variant's model with one output (same: a circuit critic for "
+                "the circuit variants), or a classical network"),
+    Option("--inverse-temperature", switch=True, field="agent.inverse_temperature",
+           envs=VECTOR, algos=PPO,
+           help="a trainable inverse temperature on the actor's logits (Jerbi et al.)"),
     Option("--shots", type=positive, field="model.shots",
            help="N-shot readouts and shift-rule gradients on shots (N at most 2**31-1); left "
                 "out: exact"),
-    Option("--engine", default="auto", choices=ENGINE_NAMES, field="model.engine",
+    Option("--engine", algos=ALGOS, default="auto", choices=ENGINE_NAMES,
+           field="model.engine",
            help="circuit simulator: auto (by size and backend), heisenberg, blocks, pairs, "
                 "or host (CPU: compiled numba loops; adjoint only)"),
-    Option("--conv", default="auto", choices=CONV_IMPLS, field="model.conv", envs=FRAMES,
+    Option("--conv", algos=ALGOS, default="auto", choices=CONV_IMPLS, field="model.conv",
+           envs=FRAMES,
            help="conv layers: auto (default: patches on the CPU, xla elsewhere), xla (XLA's "
                 "convolution) or patches (the same layer as one matrix product over image "
                 "patches; much faster on a CPU when seeds are vmapped)"),
-    Option("--eval-every", type=nonnegative, default=10_000, field="run.eval_every_frames",
+    Option("--eval-every", algos=ALGOS, type=nonnegative, default=10_000,
+           field="run.eval_every_frames",
            help="env steps between evaluations (0: only at the end)"),
     Option("--eval-episodes", type=positive, default=5, field="run.eval_episodes",
            envs=("atari",)),
@@ -196,16 +259,17 @@ OPTIONS: tuple[Option, ...] = (
     Option("--checkpoint-minutes", type=nonnegative_float, default=15.0,
            field="run.checkpoint_minutes", envs=("atari",),
            help="also checkpoint after this many minutes of wall time (0: off)"),
-    Option("--chunk", type=positive, default=1_000, field="run.chunk_steps", envs=VECTOR,
+    Option("--chunk", algos=ALGOS, type=positive, default=1_000, field="run.chunk_steps",
+           envs=VECTOR,
            help="steps per jitted chunk"),
-    Option("--out", type=Path, help="run folder"),
-    Option("--resume", type=Path, help="continue the run in this folder"),
-    Option("--from-step", type=nonnegative,
+    Option("--out", algos=ALGOS, type=Path, help="run folder"),
+    Option("--resume", algos=ALGOS, type=Path, help="continue the run in this folder"),
+    Option("--from-step", algos=ALGOS, type=nonnegative,
            help="with --resume: continue from this checkpoint step (a damaged newest "
                 "checkpoint's error names the previous one); newer steps are deleted"),
     Option("--dry-run", switch=True, envs=("atari",),
            help="build the model, print its sizes"),
-    Option("--no-tensorboard", switch=True, help="no TensorBoard event files"),
+    Option("--no-tensorboard", algos=ALGOS, switch=True, help="no TensorBoard event files"),
 )
 """Every training option, in --help's order."""
 
@@ -278,8 +342,9 @@ def part(args: argparse.Namespace, preset: Preset, name: str) -> dict[str, Any]:
     options set, from the parsed `args`."""
     out = {}
     for o in preset.options():
-        if o.field and o.field.split(".", 1)[0] == name:
-            out[o.field.split(".", 1)[1]] = first(getattr(args, o.name))
+        where = o.field_for(preset.algo)
+        if where and where.split(".", 1)[0] == name:
+            out[where.split(".", 1)[1]] = first(getattr(args, o.name))
     return out
 
 
@@ -303,7 +368,8 @@ def protocol_args(args: argparse.Namespace, preset: Preset, agent: Any) -> argpa
     chosen protocol's values, which a flag given beside --protocol overrides."""
     filled = dict(vars(args))
     for o in preset.options():
-        if o.field and o.field.startswith("agent.") and filled.get(o.name) is None:
+        if o.field_for(preset.algo) and o.field_for(preset.algo).startswith("agent.") \
+                and filled.get(o.name) is None:
             value = getattr(agent, o.field.split(".", 1)[1])
             filled[o.name] = [value] if o.many else value
     return argparse.Namespace(**filled)
@@ -326,7 +392,51 @@ def grid_options(args: argparse.Namespace, learning_rates: Sequence[float] | Non
     """RunConfig grid fields: an option given several values becomes an axis of the run
     (`learning_rates`: the rates when --lr was left out)."""
     lrs = tuple(args.learning_rate or learning_rates or ())
-    scales = tuple(args.reward_scale)
+    scales = tuple(getattr(args, "reward_scale", None) or ())  # PPO takes none
     return {"grid_learning_rate": lrs if len(lrs) > 1 else (),
             "grid_reward_scale": scales if len(scales) > 1 else ()}
 
+
+
+def ppo_agent_config(defaults: Any, args: argparse.Namespace, preset: Preset) -> Any:
+    """`defaults` (a PPOConfig) with the PPO options applied: --critic same is the actor's
+    model (None), --value-clip/--max-grad-norm off are None, --lr-<group> rates go to
+    group_lrs; an --lr left out keeps the default's."""
+    given = part(args, preset, "agent")
+    if given.get("lr") is None:
+        given.pop("lr", None)
+    if given.get("critic") == "same":
+        given["critic"] = None
+    groups = tuple((g, getattr(args, f"lr_{g}")) for g in LAYER_GROUPS
+                   if getattr(args, f"lr_{g}", None) is not None)
+    return dataclasses.replace(defaults, **given, group_lrs=groups or defaults.group_lrs)
+
+
+def algo_of(argv: Sequence[str] | None, prog: str | None = None) -> str:
+    """The --algo of a command line (None: sys.argv[1:]); dqn if left out."""
+    import sys
+
+    p = Parser(prog=prog, add_help=False)
+    p.add_argument("--algo", default="dqn", choices=ALGOS)
+    return p.parse_known_args(sys.argv[1:] if argv is None else list(argv))[0].algo
+
+
+def algo_parser(presets: Mapping[str, Preset], prog: str, doc: str | None,
+                argv: Sequence[str] | None) -> tuple[argparse.ArgumentParser, Preset]:
+    """The parser and preset of the command line's --algo; a flag only another algorithm
+    takes is refused (one line)."""
+    from experiments._cli import given_flags
+    from qrl.errors import ConfigError
+
+    algo = algo_of(argv, prog)
+    preset = presets[algo]
+    mine = {o.flag for o in preset.options()}
+    for other, theirs in presets.items():
+        if other == algo:
+            continue
+        wrong = [f for f in given_flags(theirs.parser(prog, doc), argv) if f not in mine]
+        if wrong:
+            verb, it = ("is", "it") if len(wrong) == 1 else ("are", "them")
+            raise ConfigError(f"{', '.join(wrong)} {verb} {ALGO_NAMES[other]}'s (--algo "
+                              f"{other}); --algo {algo} does not take {it}: drop {it}")
+    return preset.parser(prog, doc), preset

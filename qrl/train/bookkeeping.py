@@ -131,6 +131,8 @@ class RunBook:
         loop's `Agent` (its network's circuit and shots). CartPole's evaluation steps are
         exact (+1 reward per step: a return is the episode's length); elsewhere bounds."""
         cfg = self.config
+        if cfg.algo != "dqn":
+            return {"circuit": None, "note": f"no hardware bill for {cfg.algo} runs yet"}
         fps = cfg.env.num_envs * cfg.agent.frame_skip
         steps = -(-min(self.frames, cfg.total_frames) // fps)
         cartpole = cfg.env.name.lower().startswith("cartpole")

@@ -18,6 +18,7 @@ from typing import Any
 from qrl.agents.config import DDQNConfig
 from qrl.agents.layer_groups import GROUPS as LAYER_GROUPS
 from qrl.agents.layer_groups import group_rates
+from qrl.agents.ppo.config import PPOConfig
 from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig
 from qrl.train.disk import naming
@@ -34,6 +35,10 @@ from qrl.train.validate import (
 )
 
 BACKENDS = ("jax", "atari", "gymnasium")
+ALGOS = ("dqn", "ppo")
+"""Learning algorithms: DQN (the agent is a DDQNConfig) or PPO (a PPOConfig)."""
+PPO_RUN_FIELDS = ("num_envs", "total_timesteps")
+"""PPOConfig fields the run sets (env.num_envs, total_frames): left out of config.json."""
 ATARI_ENVS = ("vector", "python")
 
 
@@ -118,7 +123,8 @@ class RunConfig:
 
     env: EnvConfig = field(default_factory=EnvConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
-    agent: DDQNConfig = field(default_factory=DDQNConfig)
+    agent: DDQNConfig | PPOConfig = field(default_factory=DDQNConfig)
+    algo: str = "dqn"             # "dqn" (agent: DDQNConfig) | "ppo" (agent: PPOConfig)
     seeds: int = 1
     seed: int = 0                 # seed k uses PRNGKey(seed) folded with k
     total_frames: int = 100_000
@@ -146,9 +152,42 @@ class RunConfig:
         check_types(self, "config")
         check_types(self.model, "model")
         object.__setattr__(self, "env", _defaults(self.env, unused_env_fields(self.env)))
-        object.__setattr__(self, "agent", _defaults(self.agent, unused_agent_fields(self.agent)))
+        if self.algo not in ALGOS:
+            raise ConfigError(f"unknown algo {self.algo!r}; valid: {', '.join(ALGOS)}")
+        if self.algo == "ppo":
+            object.__setattr__(self, "agent", self._ppo_agent())
+        elif not isinstance(self.agent, DDQNConfig):
+            raise ConfigError("a DQN run's agent is a DDQNConfig (a PPOConfig goes with algo "
+                              "ppo)")
+        else:
+            object.__setattr__(self, "agent", _defaults(self.agent,
+                                                        unused_agent_fields(self.agent)))
         if self.env.backend == "jax":  # the seed axis is the host loop's
             object.__setattr__(self, "seed_axis", "auto")
+
+    def _ppo_agent(self) -> PPOConfig:
+        """The PPO agent with the run's envs and budget (PPO_RUN_FIELDS)."""
+        agent = PPOConfig() if self.agent == DDQNConfig() else self.agent
+        if not isinstance(agent, PPOConfig):
+            raise ConfigError("a PPO run's agent is a PPOConfig (a DDQNConfig goes with algo "
+                              "dqn)")
+        check_types(agent, "agent")
+        if self.env.backend != "jax":
+            raise ConfigError(f"--algo ppo runs on the JAX envs (CartPole-v1, MinAtar), not "
+                              f"on the {self.env.backend} backend; drop --env")
+        if isinstance(self.total_frames, int) and isinstance(self.env.num_envs, int) and \
+                self.total_frames < self.env.num_envs * agent.num_steps:
+            raise ConfigError(f"--steps {self.total_frames} is less than one PPO rollout "
+                              f"(--envs {self.env.num_envs} x --num-steps {agent.num_steps} = "
+                              f"{self.env.num_envs * agent.num_steps} env steps); raise "
+                              "--steps or lower --num-steps")
+        return dataclasses.replace(agent, num_envs=self.env.num_envs,
+                                   total_timesteps=self.total_frames)
+
+    @property
+    def frame_skip(self) -> int:
+        """Emulator frames per agent step (PPO runs on the JAX envs: 1)."""
+        return self.agent.frame_skip if self.algo == "dqn" else 1
 
     @property
     def variant(self) -> str:
@@ -159,8 +198,10 @@ class RunConfig:
         d = dataclasses.asdict(self)
         for name in unused_env_fields(self.env):
             d["env"].pop(name)
-        for name in unused_agent_fields(self.agent):
+        for name in (unused_agent_fields(self.agent) if self.algo == "dqn" else PPO_RUN_FIELDS):
             d["agent"].pop(name)
+        if self.algo == "dqn":
+            d.pop("algo")  # as before PPO: an old run's config.json and history still agree
         if self.env.backend == "jax":
             d.pop("seed_axis")
         if not self.buffer_note:
@@ -193,12 +234,22 @@ class RunConfig:
             if isinstance(d.get(name), list):
                 d[name] = tuple(d[name])
         parts = {}
-        for name, kind in (("env", EnvConfig), ("model", ModelConfig), ("agent", DDQNConfig)):
+        algo = d.get("algo", "dqn")  # a config.json written before PPO: a DQN run
+        agent_kind = PPOConfig if algo == "ppo" else DDQNConfig
+        for name, kind in (("env", EnvConfig), ("model", ModelConfig), ("agent", agent_kind)):
             part = d.pop(name, {})
             if not isinstance(part, dict):
                 raise ConfigError(f"config {name!r} must be a JSON object, got {part!r}")
             if name == "env" and isinstance(part.get("actions"), list):
                 part = {**part, "actions": tuple(part["actions"])}
+            if kind is PPOConfig:
+                if isinstance(part.get("group_lrs"), list):
+                    part = {**part, "group_lrs": tuple(tuple(g) if isinstance(g, list) else g
+                                                       for g in part["group_lrs"])}
+                if set(part) & set(PPO_RUN_FIELDS):
+                    raise ConfigError(f"agent {', '.join(sorted(set(part) & set(PPO_RUN_FIELDS)))}"
+                                      " of a PPO run come from env.num_envs and total_frames;"
+                                      " edit those instead")
             known = {f.name for f in dataclasses.fields(kind)}
             unknown = sorted(set(part) - known)
             if unknown:
@@ -258,17 +309,10 @@ class RunConfig:
         in_range("env.sticky (--sticky)", self.env.sticky, 0.0, 1.0)
         if self.env.max_episode_steps is not None:
             in_range("env.max_episode_steps", self.env.max_episode_steps, 1, MAX_FRAMES)
-        a = self.agent
-        for name, flag in (("target_period", "--target-period"), ("train_freq", "--train-freq"),
-                           ("batch_size", "--batch-size"),
-                           ("buffer_size", "--buffer-size/--buffer"),
-                           ("learning_starts", "--learning-starts"),
-                           ("epsilon_duration", "--epsilon-steps"),
-                           ("lr_decay_frames", "--lr-end's decay")):
-            in_range(f"agent.{name} ({flag})", getattr(a, name),
-                     0 if name == "learning_starts" else 1, INT32_MAX,
-                     hint=" (the jitted loop counts it in 32 bits)")
-        in_range("agent.frame_skip", a.frame_skip, 1, 1_000)
+        if self.algo == "dqn":
+            self._check_dqn()
+        else:
+            self._check_ppo()
         if self.model.shots is not None:
             in_range("model.shots (--shots)", self.model.shots, 1, INT32_MAX,
                      hint=" (shot counts are 32-bit)")
@@ -282,14 +326,43 @@ class RunConfig:
         if self.seed_axis not in SEED_AXES:
             raise ConfigError(f"unknown --seed-axis {self.seed_axis!r}; valid: "
                              f"{', '.join(SEED_AXES)}")
-        if self.grid_learning_rate and group_rates(self.agent):
+        if self.algo == "dqn" and self.grid_learning_rate and group_rates(self.agent):
             raise ConfigError("per-layer rates (--lr-trunk/--lr-angles/--lr-circuit/--lr-head/"
                               "--lr-input-scale/--lr-output-scale) take one --lr; give one "
                               "value or drop them")
-        if self.grid_learning_rate and self.agent.lr_schedule != "constant":
+        if (self.algo == "dqn" and self.grid_learning_rate
+                and self.agent.lr_schedule != "constant"):
             raise ConfigError("several --lr values train with constant learning rates; "
                               "drop --lr-end (or give one --lr)")
         if any(not v > 0 for v in self.grid_learning_rate + self.grid_reward_scale):
             raise ConfigError("--lr and --reward-scale values must be > 0")
         if self.env.actions and self.env.serve:
             raise ConfigError("--serve presses FIRE; it cannot be used with --actions reduced")
+
+    def _check_dqn(self) -> None:
+        """The DQN agent's ranges."""
+        a = self.agent
+        for name, flag in (("target_period", "--target-period"), ("train_freq", "--train-freq"),
+                           ("batch_size", "--batch-size"),
+                           ("buffer_size", "--buffer-size/--buffer"),
+                           ("learning_starts", "--learning-starts"),
+                           ("epsilon_duration", "--epsilon-steps"),
+                           ("lr_decay_frames", "--lr-end's decay")):
+            in_range(f"agent.{name} ({flag})", getattr(a, name),
+                     0 if name == "learning_starts" else 1, INT32_MAX,
+                     hint=" (the jitted loop counts it in 32 bits)")
+        in_range("agent.frame_skip", a.frame_skip, 1, 1_000)
+
+    def _check_ppo(self) -> None:
+        """The PPO agent's ranges and what PPO does not take."""
+        a = self.agent
+        in_range("agent.num_steps (--num-steps)", a.num_steps, 1, MAX_CHUNK,
+                 hint=" (the rollout buffer holds them at once)")
+        in_range("agent.update_epochs (--update-epochs)", a.update_epochs, 1, 10_000)
+        if self.grid_reward_scale:
+            raise ConfigError("--reward-scale is DQN's; --algo ppo does not take it")
+        if self.grid_learning_rate and a.group_lrs:
+            raise ConfigError("per-group PPO rates take one --lr; give one value or drop them")
+        if self.model.shots is not None:
+            raise ConfigError("--shots is not supported by PPO yet (its actor and critic read "
+                              "exact expectations); drop --shots")

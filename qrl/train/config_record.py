@@ -21,8 +21,11 @@ from qrl.train.disk import naming
 
 HISTORY = "config_history.jsonl"
 FROZEN = ("seeds", "seed", "env.", "model.", "agent.buffer_size", "agent.optimizer",
-          "agent.frame_skip")
+          "agent.frame_skip", "algo")
 """Fields (or prefixes) a resume may not change: the checkpoint's layout depends on them."""
+FROZEN_PPO = ("agent.num_steps", "agent.max_grad_norm", "agent.group_lrs", "agent.critic",
+              "agent.inverse_temperature")
+"""Besides, in a PPO run: the rollout buffer's length, the optimizer chain, the critic."""
 
 
 def flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -83,8 +86,9 @@ def hand_edits(out: Path, config: RunConfig) -> dict[str, tuple[Any, Any]]:
         return {}
     # as saved; a record written before a field's rename reads with the new name
     edits = changes(renamed(last["config"]), json.loads(json.dumps(config.to_dict())))
+    fixed = FROZEN + (FROZEN_PPO if config.algo == "ppo" else ())
     frozen = [k for k in edits if any(k == f or (f.endswith(".") and k.startswith(f))
-                                      for f in FROZEN)]
+                                      for f in fixed)]
     if frozen:
         said = ", ".join(f"{k} {edits[k][0]!r} -> {edits[k][1]!r}" for k in frozen)
         raise ConfigError(f"config.json in {out} was edited since the run's last start "

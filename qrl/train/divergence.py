@@ -33,7 +33,9 @@ def _norms(params: Any) -> jax.Array:
 
 def params_of(state: Any) -> Any:
     """The online parameters of a loop's state (JAX loop: `state.agent.train`, host loop:
-    `state.train`)."""
+    `state.train`, PPO: `state.runner.learner`)."""
+    if hasattr(state, "runner"):
+        return state.runner.learner.params
     return getattr(state, "agent", state).train.params
 
 

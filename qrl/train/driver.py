@@ -33,7 +33,7 @@ class Episode:
     step: int
     episode_return: float
     length: int
-    epsilon: float
+    epsilon: float | None  # None: the loop has none (PPO; the record leaves it out)
     stats: dict[str, float | None]  # td_loss, mean_q, lr over the updates since the last
 
 
@@ -49,6 +49,8 @@ class Stepper(Protocol):
     """A loop's side of a run: a device state plus the two ways it moves."""
 
     state: Any  # the checkpointed pytree (leaves with a leading seed axis)
+    # optional: `loss_key`, the stats' loss the health check reads ("td_loss" if absent),
+    # and `loss_name`, how messages call it ("TD loss")
 
     def advance(self, step: int, n: int) -> Advance:
         """Run vector steps step+1 .. step+n (n <= config.chunk_steps)."""
@@ -69,7 +71,7 @@ class Stepper(Protocol):
 
 def frames_per_step(config: RunConfig) -> int:
     """Emulator frames per seed in one vector step."""
-    return config.env.num_envs * config.agent.frame_skip
+    return config.env.num_envs * config.frame_skip
 
 
 def total_steps(config: RunConfig) -> int:
@@ -93,7 +95,8 @@ def next_chunk(config: RunConfig, step: int, next_eval_step: int | None,
     return n
 
 
-def kept_message(book: RunBook, guard: KeepGood, skipped: str | None) -> str:
+def kept_message(book: RunBook, guard: KeepGood, skipped: str | None,
+                 loss_name: str = "TD loss") -> str:
     """What the NaN stop leaves to resume from, said as it is."""
     latest = book.checkpoints.latest()
     if latest is None:
@@ -104,7 +107,7 @@ def kept_message(book: RunBook, guard: KeepGood, skipped: str | None) -> str:
     what = f"checkpoint {latest} is kept"
     if norm is not None:
         what += f" (finite parameters, norm {norm:.3g}"
-        what += f", mean TD loss {loss:.3g})" if loss is not None else ")"
+        what += f", mean {loss_name} {loss:.3g})" if loss is not None else ")"
     if skipped:
         what += f"; {skipped}"
     return what + ": resume it with a lower learning rate in config.json"
@@ -162,7 +165,9 @@ def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
     guard = KeepGood(meta)
     if guard.norm0 is None:  # a fresh run: judge by the initial parameters
         guard.norm0 = health(params_of(stepper.state), []).param_norm or None
-    losses: list[float] = []  # TD losses logged since the last save
+    losses: list[float] = []  # TD (or the stepper's) losses logged since the last save
+    loss_key = getattr(stepper, "loss_key", "td_loss")
+    loss_name = getattr(stepper, "loss_name", "TD loss")
     skipped: str | None = None
     step = int(meta.get("step", 0))
     every = config.eval_every_frames
@@ -177,16 +182,18 @@ def drive(config: RunConfig, out: Path, stepper: Stepper, resume: bool = False,
                 step += n
                 frames = step * fps
                 if result.diverged:
-                    raise Diverged(f"the TD loss or parameters became NaN/inf for seed(s) "
-                                   f"{result.diverged} by frame {frames}; "
-                                   + kept_message(book, guard, skipped))
+                    raise Diverged(f"the {loss_name} or parameters became NaN/inf for "
+                                   f"seed(s) {result.diverged} by frame {frames}; "
+                                   + kept_message(book, guard, skipped, loss_name))
                 book.advance(frames)
                 for ep, stats in zip(result.episodes, once_per_step(result.episodes),
                                      strict=True):
-                    book.episode(ep.seed, ep.step * fps, ep.episode_return, ep.length,
-                                 {**stats, "epsilon": ep.epsilon, "fps": round(book.fps, 1)})
-                    if ep.stats.get("td_loss") is not None or ep.stats.get("updates"):
-                        losses.append(ep.stats.get("td_loss"))
+                    extra = {**stats, "epsilon": ep.epsilon, "fps": round(book.fps, 1)}
+                    if ep.epsilon is None:
+                        del extra["epsilon"]
+                    book.episode(ep.seed, ep.step * fps, ep.episode_return, ep.length, extra)
+                    if ep.stats.get(loss_key) is not None or ep.stats.get("updates"):
+                        losses.append(ep.stats.get(loss_key))
                 if every and frames >= next_eval:
                     book.evaluation(frames, stepper.evaluate(eval_seed(config, step)))
                     while next_eval <= frames:

@@ -25,8 +25,9 @@ def has_grid(config: Any) -> bool:
 
 def grid_values(config: Any) -> list[tuple[float, float]]:
     """(learning rate, reward scale) of each value index, learning rates outer."""
-    lrs = config.grid_learning_rate or (config.agent.learning_rate,)
-    scales = config.grid_reward_scale or (config.agent.reward_scale,)
+    ppo = getattr(config, "algo", "dqn") == "ppo"  # PPOConfig: lr, no reward scale
+    lrs = config.grid_learning_rate or (config.agent.lr if ppo else config.agent.learning_rate,)
+    scales = config.grid_reward_scale or (1.0 if ppo else config.agent.reward_scale,)
     return [(float(lr), float(rs)) for lr in lrs for rs in scales]
 
 

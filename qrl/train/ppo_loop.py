@@ -9,12 +9,14 @@ the steps of `make_train` (agents/ppo/train.py), so a chunked run is the whole-l
     advance = stepper.advance(0, 1000)  # vector steps 1..1000: finished episodes
     returns = stepper.evaluate(seed=1)  # [seeds, eval_episodes], the argmax policy
 
-Not wired to a RunConfig yet: `drive` reads `config.agent.frame_skip` and the DQN records;
-the CLI's `--algo ppo` is to pass its PPO options here.
+A run (`RunConfig.algo == "ppo"`, `--algo ppo`) is `train_ppo`: this stepper under the
+run driver (qrl/train/driver.py), with DQN's run folders, records, checkpoints and resume.
+Records carry the latest round's METRICS and lr (None before the seed's first round).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -28,7 +30,9 @@ from qrl.agents.ppo.train import RunnerState, as_rollout, make_env_step, make_le
 from qrl.agents.ppo.update import METRICS
 from qrl.models.qnetwork import ModelConfig
 from qrl.train.bookkeeping import diverged_seeds
-from qrl.train.driver import Advance, Episode
+from qrl.train.config import RunConfig
+from qrl.train.driver import Advance, Episode, drive
+from qrl.train.hyper_axis import pair_hypers, pair_seeds
 
 
 @struct.dataclass
@@ -42,15 +46,21 @@ class PPOSeedState:
 
 
 class PPOStepper:
-    """`advance` and `evaluate` of a PPO run on a gymnax env (see `driver.Stepper`)."""
+    """`advance` and `evaluate` of a PPO run on a gymnax env (see `driver.Stepper`).
+    `seed_index[k]`: the seed whose key, envs and evaluations vmapped learner k has (a
+    learning-rate grid's pairs, hyper_axis.py); default k."""
+
+    loss_key, loss_name = "value_loss", "value loss"  # the driver's health check
 
     def __init__(self, config: PPOConfig, env_name: str = "CartPole-v1",
                  model: ModelConfig | None = None, seeds: int = 1, seed: int = 0,
                  chunk_steps: int = 1000, eval_episodes: int = 10,
                  eval_max_steps: int = 27_000, critic_variant: str | None = None,
                  inverse_temperature: bool = False, max_episode_steps: int | None = None,
-                 lrs: np.ndarray | None = None) -> None:
+                 lrs: np.ndarray | None = None, seed_index: np.ndarray | None = None) -> None:
         self.config, self.seeds, self.chunk_steps = config, seeds, chunk_steps
+        self.seed_index = np.arange(seeds) if seed_index is None else np.asarray(seed_index)
+        pairs = len(self.seed_index)
         train = make_train(config, env_name, model, critic_variant, inverse_temperature,
                            max_episode_steps)
         self.actor_critic = ac = train.actor_critic
@@ -76,7 +86,8 @@ class PPOStepper:
             since = s.rounds_since + full.astype(jnp.int32)
             ended = out.done.any()
             step_out = {"done": out.done, "return": out.episode_return,
-                        "length": out.episode_length, "last": last, "rounds": since}
+                        "length": out.episode_length, "last": last, "rounds": since,
+                        "learned": runner.learner.rounds > 0}
             return PPOSeedState(runner, rollout, last, jnp.where(ended, 0, since)), step_out
 
         def chunk(s: PPOSeedState, step: jax.Array, n: jax.Array):
@@ -111,8 +122,8 @@ class PPOStepper:
             return jax.lax.scan(step, c, None, length=max_steps)[0][3]
 
         base = jax.random.PRNGKey(seed)
-        keys = jax.vmap(lambda k: jax.random.fold_in(base, k))(jnp.arange(seeds))
-        lrs = np.full(seeds, config.lr, np.float32) if lrs is None else np.asarray(lrs,
+        keys = jax.vmap(lambda k: jax.random.fold_in(base, k))(jnp.asarray(self.seed_index))
+        lrs = np.full(pairs, config.lr, np.float32) if lrs is None else np.asarray(lrs,
                                                                                   np.float32)
         self._chunk = jax.jit(jax.vmap(chunk, in_axes=(0, None, None)))
         self._evaluate = jax.jit(jax.vmap(evaluate))
@@ -127,7 +138,7 @@ class PPOStepper:
         return Advance(_episodes(outs, step, n), bad)
 
     def evaluate(self, seed: int) -> np.ndarray:
-        keys = jax.random.split(jax.random.PRNGKey(seed), self.seeds)
+        keys = jax.random.split(jax.random.PRNGKey(seed), self.seeds)[self.seed_index]
         return np.asarray(self._evaluate(self.state.runner.learner.params, keys))
 
     def save_meta(self) -> dict[str, Any]:
@@ -139,14 +150,37 @@ class PPOStepper:
 
 def _episodes(outs: dict, step: int, n: int) -> list[Episode]:
     """The finished episodes of a chunk's outputs ([S, chunk_steps, ...]), seed by seed; each
-    carries the latest round's metrics and `updates`, the rounds since the seed's previous
-    finished episode (epsilon: 0, PPO has none)."""
+    carries the latest round's metrics (None before the seed's first round) and `updates`,
+    the rounds since the seed's previous finished episode (epsilon: None, PPO has none)."""
     done = outs["done"][:, :n]
     found = []
     for k in range(done.shape[0]):
         for t, e in zip(*np.nonzero(done[k]), strict=True):
-            stats = {m: float(v[k, t]) for m, v in outs["last"].items()}
+            learned = bool(outs["learned"][k, t])
+            stats = {m: float(v[k, t]) if learned else None for m, v in outs["last"].items()}
             stats["updates"] = int(outs["rounds"][k, t])
             found.append(Episode(k, step + int(t) + 1, float(outs["return"][k, t, e]),
-                                 int(outs["length"][k, t, e]), 0.0, stats))
+                                 int(outs["length"][k, t, e]), None, stats))
     return found
+
+
+def ppo_stepper(config: RunConfig) -> PPOStepper:
+    """The PPOStepper of a PPO run's config (its pairs: seeds, or a learning-rate grid's)."""
+    agent = config.agent
+    return PPOStepper(agent, config.env.name, config.model, seeds=config.seeds,
+                      seed=config.seed, chunk_steps=config.chunk_steps,
+                      eval_episodes=config.eval_episodes, eval_max_steps=config.eval_max_steps,
+                      critic_variant=agent.critic,
+                      inverse_temperature=agent.inverse_temperature,
+                      max_episode_steps=config.env.max_episode_steps,
+                      lrs=np.asarray(pair_hypers(config)[0]), seed_index=pair_seeds(config))
+
+
+def train_ppo(config: RunConfig, out: Path, resume: bool = False,
+              stop_after_steps: int | None = None, stop_after_chunks: int | None = None,
+              from_step: int | None = None, verified_step: int | None = None) -> dict[str, Any]:
+    """Run (or resume) a PPO run into `out` (as `jax_loop.train_jax`); results.json's content."""
+    if stop_after_chunks is not None:
+        stop_after_steps = stop_after_chunks * config.chunk_steps
+    return drive(config, out, ppo_stepper(config), resume, stop_after_steps, from_step,
+                 verified_step)

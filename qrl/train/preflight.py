@@ -52,6 +52,28 @@ def state_bytes(config: RunConfig, shape: tuple[int, ...], actions: int, dtype: 
     return sum(math.prod(x.shape) * x.dtype.itemsize for x in leaves)
 
 
+def ppo_state_bytes(config: RunConfig, shape: tuple[int, ...], actions: int) -> int:
+    """Bytes of one PPO learner's state (actor, critic, Adam's moments, the rollout buffer),
+    traced only: builds the actor and critic (one that does not fit the env raises here)."""
+    import jax
+    import jax.numpy as jnp
+
+    from qrl.agents.ppo.policy import make_actor_critic
+
+    try:
+        ac = make_actor_critic(config.model, shape, actions, config.agent.critic,
+                               config.agent.inverse_temperature)
+    except ConfigError:
+        raise
+    except ValueError as err:
+        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ConfigError(f"{config.variant} on {config.env.name}: {first}") from None
+    params = jax.eval_shape(ac.init, jax.random.PRNGKey(0), jnp.zeros((1, *shape)))
+    size = sum(math.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(params))
+    rollout = config.agent.batch_size * (math.prod(shape) + 5) * 4
+    return 3 * size + rollout
+
+
 def check_memory(need: int, avail: int | None, what: str) -> None:
     """Refuse a state of `need` bytes above FIT_FRACTION of the `avail` bytes free."""
     if avail is not None and need > FIT_FRACTION * avail:
@@ -64,6 +86,10 @@ def preflight(config: RunConfig) -> None:
     nothing is written."""
     config.check()
     shape, actions, dtype = env_spec(config)
+    if config.algo == "ppo":
+        check_memory(config.pairs * ppo_state_bytes(config, shape, actions), available_bytes(),
+                     f"the PPO learners' states ({config.pairs} seeds)")
+        return
     # first a floor of the replay alone (one frame per stored step), before the network is
     # built: an absurd --buffer-size is refused before any engine compiles
     frame = math.prod(shape[:-1] if config.env.backend == "atari" else shape)

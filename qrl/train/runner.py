@@ -178,6 +178,10 @@ def run(config: RunConfig, out: Path, resume: bool = False, checked: bool = Fals
         start(config, out, resume, resolved())
         if announce is not None:
             announce()
+        if config.algo == "ppo":
+            from qrl.train.ppo_loop import train_ppo
+
+            return train_ppo(config, out, resume, **kwargs)
         if config.env.backend == "jax":
             from qrl.train.jax_loop import train_jax
 

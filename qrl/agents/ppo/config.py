@@ -33,6 +33,9 @@ class PPOConfig:
     group_lrs: tuple[tuple[str, float], ...] = ()  # (layer group, rate) pairs, as DQN's
     # lr_<group> (qrl/agents/layer_groups.py), e.g. CleanQRL's (("input_scale", 1e-3),
     # ("circuit", 1e-3), ("output_scale", 0.1)); the others follow lr; all are annealed
+    critic: str | None = None         # the critic's own network (a classical variant such as
+    # "mlp"); None: the actor's model with one output (make_train's critic_variant)
+    inverse_temperature: bool = False  # Jerbi's trainable beta on the logits (make_train's)
 
     def __post_init__(self) -> None:
         from qrl.agents.layer_groups import GROUPS
