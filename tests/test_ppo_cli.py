@@ -116,10 +116,11 @@ def test_a_stopped_ppo_run_resumes_exactly(capsys, tmp_path):
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.slow  # ~40 s of compiling the circuit actor, critic and their update alone
 def test_pqc_ppo_runs(capsys, tmp_path):
     out = tmp_path / "pqc"
     code, stdout, err = cli(capsys, cartpole, "--algo", "ppo", "--variant", "pqc",
-                            "--layers", "1", *TINY, "--seeds", "1", "--steps", "64",
+                            "--layers", "1", "--engine", "pairs", *TINY, "--seeds", "1", "--steps", "64",
                             "--chunk", "32", "--eval-every", "0", "--out", out)
     assert code == 0, err
     assert json.loads(stdout.splitlines()[-1])["finished"]
