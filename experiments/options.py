@@ -434,7 +434,8 @@ def algo_parser(presets: Mapping[str, Preset], prog: str, doc: str | None,
     for other, theirs in presets.items():
         if other == algo:
             continue
-        wrong = [f for f in given_flags(theirs.parser(prog, doc), argv) if f not in mine]
+        wrong = [f for f in given_flags(theirs.parser(prog, doc), argv)
+                 if f not in mine and f != "--help"]
         if wrong:
             verb, it = ("is", "it") if len(wrong) == 1 else ("are", "them")
             raise ConfigError(f"{', '.join(wrong)} {verb} {ALGO_NAMES[other]}'s (--algo "

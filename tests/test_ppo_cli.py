@@ -120,8 +120,8 @@ def test_a_stopped_ppo_run_resumes_exactly(capsys, tmp_path):
 def test_pqc_ppo_runs(capsys, tmp_path):
     out = tmp_path / "pqc"
     code, stdout, err = cli(capsys, cartpole, "--algo", "ppo", "--variant", "pqc",
-                            "--layers", "1", "--engine", "pairs", *TINY, "--seeds", "1", "--steps", "64",
-                            "--chunk", "32", "--eval-every", "0", "--out", out)
+                            "--layers", "1", "--engine", "pairs", *TINY, "--seeds", "1",
+                            "--steps", "64", "--chunk", "32", "--eval-every", "0", "--out", out)
     assert code == 0, err
     assert json.loads(stdout.splitlines()[-1])["finished"]
     config = RunConfig.load(out)
