@@ -99,6 +99,7 @@ def test_a_ppo_run_writes_its_folder(capsys, tmp_path):
     assert sum(r["updates"] for r in train if r["frames"] <= 256) <= 2 * 8  # 8 rounds a seed
 
 
+@pytest.mark.slow  # CI time; test_ppo_loop's checkpoint-resume test stays fast
 def test_a_stopped_ppo_run_resumes_exactly(capsys, tmp_path):
     """Stopped after 2 chunks (step 40: mid-round, the rollout part-filled), resumed with
     the CLI's --resume: the same records and final state as an uninterrupted run."""
