@@ -30,11 +30,33 @@ def pytest_configure(config):
     config._qrl_xla_cache = path
     os.environ[_CACHE_ENV] = path
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")  # default 1 s
+    _fast_compiles()
     if os.environ.get(_WARM_ENV) and config.getoption("numprocesses", None):
         _warm_host_engine()
 
 
 _WARM_ENV = "QRL_TEST_WARM_HOST"  # set by `make test`
+_OPT_FLAG = "--xla_backend_optimization_level"
+
+
+def _fast_compiles() -> None:
+    """XLA's CPU backend at LLVM optimisation level 0 for the test run (workers and the CLI
+    subprocesses inherit it), unless XLA_FLAGS already names a level or QRL_TEST_XLA_OPT=1.
+
+    The tests compile many small programs and run each briefly, so LLVM's optimisation
+    passes are most of their time: on this 2-core box level 0 took the PPO and layer-rate
+    tests from 160 s to 91-104 s (level 1: 139 s of 182). The level changes machine code
+    only, not the HLO that XLA's own passes produce, and XLA:CPU runs without fast-math
+    either way, so every comparison keeps its reference and tolerance (a run and its
+    resume, or two code paths, are compiled the same way). One exception, said where it
+    is: a value XLA computes in two fusions may round differently in each at level 0
+    (test_loops' target copy). Training and benchmarks run at XLA's default;
+    `QRL_TEST_XLA_OPT=1 make test` runs the tests there too.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if os.environ.get("QRL_TEST_XLA_OPT") == "1" or _OPT_FLAG in flags:
+        return
+    os.environ["XLA_FLAGS"] = f"{flags} {_OPT_FLAG}=0".strip()
 
 
 def _warm_host_engine() -> None:

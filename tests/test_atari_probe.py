@@ -105,6 +105,9 @@ def test_a_run_without_checkpoints_is_a_config_error_and_stays_as_it_was(tmp_pat
     assert sorted(p.name for p in run.iterdir()) == ["config.json"]
 
 
+# out of make test (CI time, ~40 s: one game with a nature network); the probe itself is
+# tested in-process above and the CLI's bad input below
+@pytest.mark.slow
 def test_cli_probes_a_run_and_random_play(tmp_path):
     run, _, _ = fabricated_run(tmp_path, sticky=0.25)   # the run is probed with its own
     out = tmp_path / "probe.json"

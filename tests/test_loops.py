@@ -4,6 +4,7 @@ isolation, exact budgets, what td_loss / mean_q / lr average over."""
 
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 
@@ -51,6 +52,15 @@ def records(out, seed=0, kind="train"):
     return [r for r in map(json.loads, lines) if r["kind"] == kind]
 
 
+def equal(p, q) -> bool:
+    """Bit for bit at XLA's default optimisation; within float rounding when the tests run
+    at LLVM level 0 (tests/conftest.py), where XLA computes the updated parameters in two
+    fusions whose roundings can differ by an ulp (the copy itself is still a copy)."""
+    if "--xla_backend_optimization_level=0" in os.environ.get("XLA_FLAGS", ""):
+        return bool(np.allclose(p, q, rtol=1e-6, atol=1e-7))
+    return bool(np.array_equal(p, q))
+
+
 @pytest.mark.parametrize("backend,envs", [  # make test: one case per backend (CI time)
     pytest.param("jax", 1, marks=pytest.mark.slow), ("jax", 3),
     pytest.param("jax", 6, marks=pytest.mark.slow),
@@ -65,7 +75,7 @@ def test_learning_start_updates_per_transition_and_target_period(backend, envs):
         want += int(updates_due(t, envs, 4, 20))
         done = np.asarray(a.train.step)
         assert (done == want).all(), f"step {t}: {done} updates, expected {want}"
-        same = all(np.array_equal(p, q) for p, q in zip(
+        same = all(equal(p, q) for p, q in zip(
             jax.tree.leaves(a.train.params), jax.tree.leaves(a.train.target_params),
             strict=True))
         seen.append((want, same))

@@ -21,17 +21,20 @@ def test_patch_conv_is_flax_conv(shape, features, kernel, stride):
     x = jax.random.normal(jax.random.PRNGKey(0), shape)
     ref = nn.Conv(features, (kernel, kernel), strides=(stride, stride), padding="VALID")
     got = PatchConv(features, kernel, stride)
-    params = ref.init(jax.random.PRNGKey(1), x)
-    params = jax.tree.map(  # a nonzero bias, so that a dropped bias shows
-        lambda p: p + 0.1 * jax.random.normal(jax.random.PRNGKey(2), p.shape), params)
-    assert jax.tree.structure(got.init(jax.random.PRNGKey(1), x)) == jax.tree.structure(params)
-    np.testing.assert_allclose(got.apply(params, x), ref.apply(params, x), atol=2e-5)
+    # everything jitted: eagerly, each op (PatchConv has k*k slices) compiles its own program
+    params = jax.jit(lambda k, x: jax.tree.map(  # a nonzero bias, so that a dropped bias shows
+        lambda p: p + 0.1 * jax.random.normal(jax.random.PRNGKey(2), p.shape),
+        ref.init(k, x)))(jax.random.PRNGKey(1), x)
+    assert (jax.tree.structure(jax.eval_shape(got.init, jax.random.PRNGKey(1), x))
+            == jax.tree.structure(params))
+    np.testing.assert_allclose(jax.jit(got.apply)(params, x), jax.jit(ref.apply)(params, x),
+                               atol=2e-5)
 
     def loss(module):
         return lambda p, x: jnp.sum(jnp.sin(module.apply(p, x)))
 
-    ref_g = jax.grad(loss(ref), argnums=(0, 1))(params, x)
-    got_g = jax.grad(loss(got), argnums=(0, 1))(params, x)
+    ref_g = jax.jit(jax.grad(loss(ref), argnums=(0, 1)))(params, x)
+    got_g = jax.jit(jax.grad(loss(got), argnums=(0, 1)))(params, x)
     for a, b in zip(jax.tree.leaves(got_g), jax.tree.leaves(ref_g), strict=True):
         np.testing.assert_allclose(a, b, atol=1e-4, rtol=1e-4)
 
@@ -48,13 +51,14 @@ def test_conv_networks_agree_across_impls_under_seed_vmap(build, frame):
     xla, patches = build("xla"), build("patches")
     obs = jax.random.uniform(jax.random.PRNGKey(3), (2, 5, *frame))
     keys = jax.random.split(jax.random.PRNGKey(4), 2)
-    p_x = jax.vmap(lambda k: xla.init(k, obs[0, :1]))(keys)
-    p_p = jax.vmap(lambda k: patches.init(k, obs[0, :1]))(keys)
+    p_x = jax.jit(jax.vmap(lambda k: xla.init(k, obs[0, :1])))(keys)
+    p_p = jax.jit(jax.vmap(lambda k: patches.init(k, obs[0, :1])))(keys)
     for a, b in zip(jax.tree.leaves(p_x), jax.tree.leaves(p_p), strict=True):
         np.testing.assert_array_equal(a, b)
 
     def grads(net):
-        return jax.vmap(jax.value_and_grad(lambda p, o: jnp.sum(net.apply(p, o) ** 2)))(p_x, obs)
+        return jax.jit(jax.vmap(jax.value_and_grad(
+            lambda p, o: jnp.sum(net.apply(p, o) ** 2))))(p_x, obs)
 
     (v_x, g_x), (v_p, g_p) = grads(xla), grads(patches)
     np.testing.assert_allclose(v_p, v_x, rtol=1e-4)

@@ -269,6 +269,8 @@ def test_seed_axis_sharded_over_two_devices_trains_the_same(tmp_path):
             assert np.isclose(a["td_loss"], b["td_loss"], rtol=1e-5)
 
 
+# out of make test (CI time): the stop handler's save is tested in-process (test_full_disk)
+@pytest.mark.slow
 def test_sigint_checkpoints_and_resume_finishes(tmp_path):
     import signal
     import time
