@@ -93,7 +93,7 @@ def test_quick_run_of_every_row_rewrites_only_the_marked_tables(tmp_path):
                            "--runs", str(tmp_path / "runs"), "--docs", str(docs)],
                           cwd=ROOT, capture_output=True, text=True, timeout=1200)
     assert done.returncode == 0, done.stderr[-2000:]
-    for page in DOCS.iterdir():
+    for page in DOCS.glob("*.md"):  # not data/ (the studies' summaries)
         before, after = page.read_text(), (docs / page.name).read_text()
         names = [n for n in TABLES if markers(n)[0] in before]
         if not names:
