@@ -1,0 +1,175 @@
+"""qrl's classical PPO against PureJaxRL's own `ppo.py`, same config and seeds, side by side.
+
+    python -m benchmarks.purejaxrl_ppo --purejaxrl PATH --seeds 0 1 2 3 4 5 6 7 --out runs/pjr
+
+PATH is a checkout of luchris429/purejaxrl (the peer runs from it, unmodified, through
+benchmarks/peers/purejaxrl_ppo_peer.py). Its venv, benchmarks/peers/.venv-purejaxrl, is made
+on first use only, never by `make test`: this machine's jax version and the peer's imports
+(flax, optax, distrax, gymnax 0.0.9 (the last whose `step` returns the five values ppo.py
+unpacks), six). Both sides run
+PureJaxRL's CartPole-v1 config (500k env steps, 4 envs x 128 steps, 4 epochs x 4
+minibatches, rate 2.5e-4 annealed, ...: qrl's `--algo ppo` defaults) with the seeds vmapped
+in one process. What differs by design: the network (PureJaxRL's is tanh 64-64 with
+orthogonal init, qrl's `mlp` relu 64-64 with flax's default init) and the 500-step
+truncation (PureJaxRL's is a terminal, qrl bootstraps from the last observation).
+Scored on the 100-episode trailing mean of training returns: per seed the first env step at
+which it reaches 195 and 475, and Meyer et al.'s sample complexity over seeds (delta 0.5 and
+0.9, bootstrap intervals). One JSON line per side; OUT/rows.jsonl keeps them with the
+episodes, OUT/curves.png draws both sides' curves.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks._help import parser
+
+PEERS = Path(__file__).parent / "peers"
+PEER_VENV = PEERS / ".venv-purejaxrl"
+THRESHOLDS = (195.0, 475.0)
+DELTAS = (0.5, 0.9)
+
+
+def peer_pins() -> list[str]:
+    """The peer's packages: this machine's jax (one sitting, one XLA) and ppo.py's imports."""
+    import jax
+
+    # gymnax 0.0.9: the last whose step returns the 5 values ppo.py unpacks (1.x: 6)
+    return [f"jax=={jax.__version__}", "flax", "optax", "distrax", "gymnax==0.0.9", "six"]
+
+
+def peer_python() -> Path:
+    """The peer's interpreter, creating and filling its venv on first use."""
+    python = PEER_VENV / "bin" / "python"
+    stamp = PEER_VENV / ".installed"
+    if not stamp.exists():
+        subprocess.run([sys.executable, "-m", "venv", str(PEER_VENV)], check=True)
+        subprocess.run([str(python), "-m", "pip", "install", "-q", *peer_pins()], check=True)
+        stamp.touch()
+    return python
+
+
+def run_peer(purejaxrl: Path, steps: int, seeds: list[int], python: Path) -> dict:
+    """PureJaxRL's ppo.py, its seeds vmapped in one process: its JSON row."""
+    cmd = [str(python), str(PEERS / "purejaxrl_ppo_peer.py"), str(purejaxrl),
+           "--steps", str(steps), "--seeds", *map(str, seeds)]
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    rows = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
+    if proc.returncode or not rows:
+        return {"peer": "purejaxrl", "error": proc.stderr.strip().splitlines()[-3:]}
+    return dict(rows[-1], process_wall_s=round(wall, 2))
+
+
+def run_qrl(out: Path, steps: int, seeds: list[int]) -> dict:
+    """qrl's `--algo ppo --variant mlp` (PureJaxRL's config), the seeds vmapped in one process."""
+    from qrl.train.runs import load_metrics, series
+
+    folder = out / "qrl"
+    base = seeds[0]
+    if seeds != list(range(base, base + len(seeds))):
+        raise SystemExit("--seeds must be consecutive (qrl vmaps seeds base..base+n-1)")
+    cmd = [sys.executable, "-m", "experiments.cartpole", "--algo", "ppo", "--variant", "mlp",
+           "--seeds", str(len(seeds)), "--seed", str(base), "--steps", str(steps),
+           "--eval-every", "0", "--no-tensorboard", "--out", str(folder)]
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    if proc.returncode:
+        return {"peer": "qrl", "error": proc.stderr.strip().splitlines()[-3:]}
+    results = json.loads((folder / "results.json").read_text())
+    metrics = load_metrics(folder)
+    episodes = {str(base + k): [(int(f), float(r)) for f, r in zip(*series(recs), strict=True)]
+                for k, recs in sorted(metrics.items())}
+    return {"peer": "qrl", "seeds": seeds, "steps": steps, "process_wall_s": round(wall, 2),
+            "wall_s": results.get("wall_s"),
+            "steps_per_s": round(len(seeds) * steps / wall, 1), "episodes": episodes}
+
+
+def curve(episodes: list) -> tuple[np.ndarray, np.ndarray]:
+    """(env steps, 100-episode trailing means) of one seed's (step, return) episodes."""
+    from qrl.analysis.study_summary import training_mean
+
+    steps = np.asarray([s for s, _ in episodes], float)
+    return steps, training_mean(steps, np.asarray([r for _, r in episodes], float))
+
+
+def score(row: dict) -> dict:
+    """Per-seed first reach of each threshold and the sample complexity over the seeds."""
+    from qrl.analysis.sample_complexity import estimate, first_reach
+
+    out = {}
+    for threshold in THRESHOLDS:
+        reach = np.asarray([first_reach(*curve(eps), threshold)
+                            for eps in row["episodes"].values()])
+        out[f"reach_{threshold:g}"] = [None if np.isinf(r) else int(r) for r in reach]
+        for delta in DELTAS:
+            s = estimate(reach, delta)
+            out[f"sc_{threshold:g}_{delta:g}"] = [
+                None if np.isinf(x) else round(x) for x in (s.estimate, s.low, s.high)]
+    return out
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    """Both sides' per-seed learning curves (100-episode trailing mean of training returns)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, row in enumerate(r for r in rows if "error" not in r):
+        name = {"qrl": "qrl --algo ppo mlp", "purejaxrl": "PureJaxRL ppo.py"}[row["peer"]]
+        for k, eps in enumerate(row["episodes"].values()):
+            ax.plot(*curve(eps), color=f"C{i}", alpha=0.6, label=name if k == 0 else None)
+    for threshold in THRESHOLDS:
+        ax.axhline(threshold, color="grey", lw=0.8, ls=":")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("100-episode mean return")
+    ax.set_title("CartPole-v1 PPO, PureJaxRL's config, one line per seed")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = parser(__doc__)
+    p.add_argument("--purejaxrl", type=Path, required=True,
+                   help="a luchris429/purejaxrl checkout")
+    p.add_argument("--steps", type=int, default=500_000, help="env steps per seed")
+    p.add_argument("--seeds", type=int, nargs="+", default=list(range(8)),
+                   help="consecutive seeds")
+    p.add_argument("--peer-python", type=Path, default=None,
+                   help="an interpreter that has the peer's packages (left out: "
+                        "benchmarks/peers/.venv-purejaxrl, made on first use)")
+    p.add_argument("--skip-peer", action="store_true", help="run qrl only")
+    p.add_argument("--out", type=Path, default=Path("runs/purejaxrl-ppo"))
+    args = p.parse_args(argv)
+    if not (args.purejaxrl / "purejaxrl" / "ppo.py").is_file():
+        raise SystemExit(f"{args.purejaxrl} is no purejaxrl checkout (no purejaxrl/ppo.py)")
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = [run_qrl(args.out, args.steps, args.seeds)]
+    if not args.skip_peer:
+        python = args.peer_python or peer_python()
+        rows.append(run_peer(args.purejaxrl, args.steps, args.seeds, python))
+    for row in rows:
+        if "error" not in row:
+            row.update(score(row))
+        print(json.dumps({k: v for k, v in row.items() if k != "episodes"}), flush=True)
+    with open(args.out / "rows.jsonl", "w") as f:
+        for row in rows:
+            f.write(json.dumps(row) + "\n")
+    plot(rows, args.out / "curves.png")
+    print(f"wrote {args.out / 'rows.jsonl'} and {args.out / 'curves.png'}")
+
+
+if __name__ == "__main__":
+    main()
