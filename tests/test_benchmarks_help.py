@@ -15,7 +15,7 @@ CLIS = sorted(p.stem for p in BENCHMARKS.glob("*.py") if "__main__" in p.read_te
 
 def test_the_benchmark_list_is_what_users_run():
     assert set(CLIS) == {"atari_envs", "byte_identity", "cleanqrl_dqn", "gpu", "minatar_pair",
-                         "probe", "run_all", "seed_scaling", "simulator", "train_throughput",
+                         "probe", "purejaxrl_ppo", "run_all", "seed_scaling", "simulator", "train_throughput",
                          "workload"}
 
 
