@@ -117,6 +117,69 @@ def score(row: dict) -> dict:
     return out
 
 
+CURVE_POINTS = 40  # per seed in the compact data
+
+
+def compact(rows: list[dict], argv: list[str]) -> dict:
+    """What the page needs, small: per side its walls, rates, scores and each seed's curve
+    (the 100-episode trailing mean) at CURVE_POINTS steps; plus command, commit, machine."""
+    from qrl.analysis.results_pages import machine
+    from qrl.train.provenance import git_commit
+
+    sides = []
+    for row in rows:
+        side = {k: v for k, v in row.items() if k != "episodes"}
+        if "error" not in row:
+            side["curves"] = {}
+            for seed, eps in row["episodes"].items():
+                steps, means = curve(eps)
+                pick = np.unique(np.linspace(0, len(steps) - 1, CURVE_POINTS).astype(int))
+                side["curves"][seed] = [[int(steps[i]), None if np.isnan(means[i])
+                                         else round(float(means[i]), 1)] for i in pick]
+        sides.append(side)
+    return {"command": " ".join(["python -m benchmarks.purejaxrl_ppo", *argv]),
+            "commit": git_commit(), "machine": machine(),
+            "date": time.strftime("%Y-%m-%d", time.gmtime()), "sides": sides}
+
+
+def _k(x: float | None) -> str:
+    return "never" if x is None else f"{x / 1000:.0f}k"
+
+
+def table(data: dict) -> str:
+    """The page's Markdown table from the compact data."""
+    names = {"qrl": "qrl `--algo ppo --variant mlp`", "purejaxrl": "PureJaxRL `ppo.py`"}
+    lines = [f"{data['date']}, commit {data['commit']}, {data['machine']}: `{data['command']}`"
+             " (both sides in one sitting, the box shared with a niced study run).", "",
+             "| side | seeds | process wall (s) | env steps/s, all seeds | 195: reached | "
+             "195: 50% / 90% by [95% CI] | 475: reached | 475: 50% / 90% by [95% CI] |",
+             "|---|---:|---:|---:|---|---|---|---|"]
+    for side in data["sides"]:
+        if "error" in side:
+            lines.append(f"| {names[side['peer']]} | failed: {side['error'][-1]} |||||||")
+            continue
+        cells = []
+        for t in ("195", "475"):
+            reach = side[f"reach_{t}"]
+            cells.append(f"{sum(r is not None for r in reach)} of {len(reach)}")
+            cells.append(" / ".join(
+                f"{_k(e)} [{_k(lo)}, {_k(hi)}]"
+                for e, lo, hi in (side[f"sc_{t}_{d:g}"] for d in DELTAS)))
+        wall = side["process_wall_s"]  # the whole process: start-up, compiles, training
+        rate = len(side["seeds"]) * side["steps"] / wall
+        lines.append(f"| {names[side['peer']]} | {len(side['seeds'])} | {wall:.0f} | "
+                     f"{rate:,.0f} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_page(data_path: Path, page: Path) -> None:
+    """Rewrite the page's `purejaxrl` table from the compact data alone."""
+    from qrl.analysis.results_pages import rewrite
+
+    data = json.loads(data_path.read_text())
+    page.write_text(rewrite(page.read_text(), "purejaxrl", table(data), kind="bench"))
+
+
 def plot(rows: list[dict], path: Path) -> None:
     """Both sides' per-seed learning curves (100-episode trailing mean of training returns)."""
     import matplotlib
@@ -152,7 +215,18 @@ def main(argv: list[str] | None = None) -> None:
                         "benchmarks/peers/.venv-purejaxrl, made on first use)")
     p.add_argument("--skip-peer", action="store_true", help="run qrl only")
     p.add_argument("--out", type=Path, default=Path("runs/purejaxrl-ppo"))
+    p.add_argument("--data", type=Path, default=None,
+                   help="also write the compact summary here (e.g. "
+                        "docs/results/data/policies/purejaxrl-ppo.json)")
+    p.add_argument("--page", type=Path, default=None,
+                   help="rewrite this page's purejaxrl table from --data and stop (no run)")
     args = p.parse_args(argv)
+    if args.page:
+        if not args.data or not args.data.is_file():
+            raise SystemExit("--page needs --data naming an existing summary")
+        write_page(args.data, args.page)
+        print(f"wrote {args.page}")
+        return
     if not (args.purejaxrl / "purejaxrl" / "ppo.py").is_file():
         raise SystemExit(f"{args.purejaxrl} is no purejaxrl checkout (no purejaxrl/ppo.py)")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -169,6 +243,11 @@ def main(argv: list[str] | None = None) -> None:
             f.write(json.dumps(row) + "\n")
     plot(rows, args.out / "curves.png")
     print(f"wrote {args.out / 'rows.jsonl'} and {args.out / 'curves.png'}")
+    if args.data:
+        args.data.parent.mkdir(parents=True, exist_ok=True)
+        args.data.write_text(json.dumps(compact(rows, argv if argv is not None
+                                                else sys.argv[1:])) + "\n")
+        print(f"wrote {args.data}")
 
 
 if __name__ == "__main__":
