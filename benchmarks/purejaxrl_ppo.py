@@ -150,7 +150,7 @@ def table(data: dict) -> str:
     """The page's Markdown table from the compact data."""
     names = {"qrl": "qrl `--algo ppo --variant mlp`", "purejaxrl": "PureJaxRL `ppo.py`"}
     lines = [f"{data['date']}, commit {data['commit']}, {data['machine']}: `{data['command']}`"
-             " (both sides in one sitting, the box shared with a niced study run).", "",
+             " (one sitting, one side after the other; a study run had one of the two cores).", "",
              "| side | seeds | process wall (s) | env steps/s, all seeds | 195: reached | "
              "195: 50% / 90% by [95% CI] | 475: reached | 475: 50% / 90% by [95% CI] |",
              "|---|---:|---:|---:|---|---|---|---|"]
