@@ -19,14 +19,10 @@ draws both sides' learning curves (100-episode trailing means).
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-import time
 from pathlib import Path
 
-import numpy as np
-
 from benchmarks._help import parser
+from benchmarks.side_by_side import plot_curves, run_peer_script, run_qrl_cartpole, venv_python
 
 PEERS = Path(__file__).parent / "peers"
 PEER_VENV = PEERS / ".venv-cleanqrl"
@@ -34,6 +30,7 @@ PEER_VENV = PEERS / ".venv-cleanqrl"
 # torch is the machine's CPU build (with the sympy it needs), the rest are the file's own pins.
 CUDA_ONLY = ("nvidia-", "triton", "torch==", "sympy==", "mpmath==")  # torch 2.13 needs newer sympy
 TORCH = "torch==2.13.0"
+QRL_FLAGS = ("--variant", "pqc", "--layers", "5", "--protocol", "cleanqrl")
 
 
 def peer_pins(cleanqrl: Path) -> list[str]:
@@ -50,53 +47,29 @@ def peer_pins(cleanqrl: Path) -> list[str]:
 
 def peer_python(cleanqrl: Path) -> Path:
     """The peer's interpreter, creating and filling its venv on first use."""
-    python = PEER_VENV / "bin" / "python"
-    stamp = PEER_VENV / ".installed"
-    if not stamp.exists():
-        subprocess.run([sys.executable, "-m", "venv", str(PEER_VENV)], check=True)
-        subprocess.run([str(python), "-m", "pip", "install", "-q", *peer_pins(cleanqrl)],
-                       check=True)
-        stamp.touch()
-    return python
+    return venv_python(PEER_VENV, peer_pins(cleanqrl))
 
 
 def run_peer(cleanqrl: Path, out: Path, steps: int, seed: int, device: str | None,
-             python: Path) -> dict:
-    """One seed of CleanQRL's script: its JSON row (an error row if it fails)."""
-    cmd = [str(python), str(PEERS / "cleanqrl_dqn_peer.py"), str(cleanqrl),
-           str(out / f"cleanqrl-seed{seed}"), "--steps", str(steps), "--seed", str(seed)]
+             python: Path, script: str = "cleanqrl_dqn_peer.py") -> dict:
+    """One seed of a CleanQRL script (through its peer wrapper in benchmarks/peers/): its
+    JSON row (an error row if it fails)."""
+    cmd = [str(python), str(PEERS / script), str(cleanqrl), str(out / f"cleanqrl-seed{seed}"),
+           "--steps", str(steps), "--seed", str(seed)]
     if device:
         cmd += ["--device", device]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    rows = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
-    if proc.returncode or not rows:
-        return {"peer": "cleanqrl", "seed": seed, "error": proc.stderr.strip().splitlines()[-3:]}
-    return rows[-1]
+    return run_peer_script(cmd, "cleanqrl", seed=seed)
 
 
 def run_qrl(out: Path, steps: int, seeds: list[int]) -> dict:
     """qrl's pqc under CleanQRL's protocol, the seeds vmapped in one process."""
-    from qrl.train.runs import load_metrics, series
-
-    folder = out / "qrl"
-    base = seeds[0]
-    if seeds != list(range(base, base + len(seeds))):
-        raise SystemExit("--seeds must be consecutive (qrl vmaps seeds base..base+n-1)")
-    cmd = [sys.executable, "-m", "experiments.cartpole", "--variant", "pqc", "--layers", "5",
-           "--protocol", "cleanqrl", "--seeds", str(len(seeds)), "--seed", str(base),
-           "--steps", str(steps), "--eval-every", "0", "--no-tensorboard", "--out", str(folder)]
-    start = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    wall = time.perf_counter() - start
-    if proc.returncode:
-        return {"peer": "qrl", "error": proc.stderr.strip().splitlines()[-3:]}
-    results = json.loads((folder / "results.json").read_text())
-    metrics = load_metrics(folder)
-    episodes = {base + k: [(int(f), float(r)) for f, r in zip(*series(recs), strict=True)]
-                for k, recs in sorted(metrics.items())}
-    train_wall = float(results.get("wall_s") or wall)
+    run = run_qrl_cartpole(out / "qrl", QRL_FLAGS, seeds, steps)
+    if "error" in run:
+        return {"peer": "qrl", "error": run["error"]}
+    wall, metrics = run["wall_s"], run["metrics"]
+    train_wall = float(run["results"].get("wall_s") or wall)
     # the driver's per-seed rate of each jitted chunk after the first (which compiles)
-    chunk = int(json.loads((folder / "config.json").read_text()).get("chunk_steps", 1000))
+    chunk = int(json.loads((out / "qrl" / "config.json").read_text()).get("chunk_steps", 1000))
     rates = sorted({float(r["fps"]) for recs in metrics.values() for r in recs
                     if isinstance(r.get("fps"), int | float) and r.get("frames", 0) > chunk})
     return {"peer": "qrl", "seeds": seeds, "steps": steps, "wall_s": round(wall, 2),
@@ -104,43 +77,7 @@ def run_qrl(out: Path, steps: int, seeds: list[int]) -> dict:
             "steps_per_s": round(len(seeds) * steps / wall, 2),
             "steps_per_s_per_seed": round(steps / wall, 2),
             "compiled_steps_per_s_per_seed": rates[len(rates) // 2] if rates else None,
-            "episodes": episodes}
-
-
-def _curve(episodes: list[tuple[int, float]]) -> tuple[list, list]:
-    """(steps, 100-episode trailing means) of one seed's (step, return) episodes."""
-    from qrl.analysis.study_summary import training_mean
-
-    steps = [s for s, _ in episodes]
-    return steps, list(training_mean(np.asarray(steps), np.asarray([r for _, r in episodes])))
-
-
-def plot(rows: list[dict], path: Path) -> None:
-    """Both sides' per-seed learning curves (100-episode trailing mean of training returns)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    labelled: set[str] = set()
-    for row in rows:
-        if "error" in row:
-            continue
-        qrl = row["peer"] == "qrl"
-        runs = row["episodes"].values() if qrl else [row["episodes"]]
-        name = "qrl pqc" if qrl else "CleanQRL dqn_quantum.py"
-        for eps in runs:
-            ax.plot(*_curve(eps), color="C0" if qrl else "C1", alpha=0.7,
-                    label=None if name in labelled else name)
-            labelled.add(name)
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("100-episode mean return")
-    ax.set_title("CartPole-v1, SPEC 9 circuit 4 qubits x 5 layers, CleanQRL's config")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+            "episodes": run["episodes"]}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -170,7 +107,9 @@ def main(argv: list[str] | None = None) -> None:
     with open(args.out / "rows.jsonl", "w") as f:
         for row in rows:
             f.write(json.dumps(row) + "\n")
-    plot(rows, args.out / "curves.png")
+    plot_curves(rows, args.out / "curves.png",
+                {"qrl": "qrl pqc", "cleanqrl": "CleanQRL dqn_quantum.py"},
+                "CartPole-v1, SPEC 9 circuit 4 qubits x 5 layers, CleanQRL's config")
     print(f"wrote {args.out / 'rows.jsonl'} and {args.out / 'curves.png'}")
 
 

@@ -19,85 +19,27 @@ OUT/curves.png draws both sides' learning curves (100-episode trailing means).
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 from benchmarks._help import parser
-from benchmarks.cleanqrl_dqn import PEERS, _curve, peer_python
+from benchmarks.cleanqrl_dqn import peer_python, run_peer
+from benchmarks.side_by_side import plot_curves, run_qrl_cartpole
 
 QRL_FLAGS = ("--algo", "ppo", "--variant", "pqc", "--layers", "5", "--envs", "5",
              "--lr", "1e-2", "--lr-output-scale", "0.1")  # the yaml's values (qrl's defaults
 # already are its 128 steps, 4 x 4, GAE 0.95, clips 0.2, entropy 0.01, value 0.5, norm 0.5)
 
 
-def run_peer(cleanqrl: Path, out: Path, steps: int, seed: int, device: str | None,
-             python: Path) -> dict:
-    """One seed of CleanQRL's script: its JSON row (an error row if it fails)."""
-    cmd = [str(python), str(PEERS / "cleanqrl_ppo_peer.py"), str(cleanqrl),
-           str(out / f"cleanqrl-seed{seed}"), "--steps", str(steps), "--seed", str(seed)]
-    if device:
-        cmd += ["--device", device]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    rows = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
-    if proc.returncode or not rows:
-        return {"peer": "cleanqrl", "seed": seed, "error": proc.stderr.strip().splitlines()[-3:]}
-    return rows[-1]
-
-
 def run_qrl(out: Path, steps: int, seeds: list[int]) -> dict:
     """qrl's pqc PPO under CleanQRL's config, the seeds vmapped in one process."""
-    from qrl.train.runs import load_metrics, series
-
-    folder = out / "qrl"
-    base = seeds[0]
-    if seeds != list(range(base, base + len(seeds))):
-        raise SystemExit("--seeds must be consecutive (qrl vmaps seeds base..base+n-1)")
-    cmd = [sys.executable, "-m", "experiments.cartpole", *QRL_FLAGS, "--seeds", str(len(seeds)),
-           "--seed", str(base), "--steps", str(steps), "--eval-every", "0", "--no-tensorboard",
-           "--out", str(folder)]
-    start = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    wall = time.perf_counter() - start
-    if proc.returncode:
-        return {"peer": "qrl", "error": proc.stderr.strip().splitlines()[-3:]}
-    results = json.loads((folder / "results.json").read_text())
-    metrics = load_metrics(folder)
-    episodes = {base + k: [(int(f), float(r)) for f, r in zip(*series(recs), strict=True)]
-                for k, recs in sorted(metrics.items())}
+    run = run_qrl_cartpole(out / "qrl", QRL_FLAGS, seeds, steps)
+    if "error" in run:
+        return {"peer": "qrl", "error": run["error"]}
+    wall = run["wall_s"]
     return {"peer": "qrl", "seeds": seeds, "steps": steps, "wall_s": round(wall, 2),
-            "train_wall_s": results.get("wall_s"),
+            "train_wall_s": run["results"].get("wall_s"),
             "steps_per_s": round(len(seeds) * steps / wall, 2),
-            "steps_per_s_per_seed": round(steps / wall, 2), "episodes": episodes}
-
-
-def plot(rows: list[dict], path: Path) -> None:
-    """Both sides' per-seed learning curves (100-episode trailing mean of training returns)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    labelled: set[str] = set()
-    for row in rows:
-        if "error" in row:
-            continue
-        qrl = row["peer"] == "qrl"
-        runs = row["episodes"].values() if qrl else [row["episodes"]]
-        name = "qrl pqc PPO" if qrl else "CleanQRL ppo_quantum.py"
-        for eps in runs:
-            ax.plot(*_curve(eps), color="C0" if qrl else "C1", alpha=0.7,
-                    label=None if name in labelled else name)
-            labelled.add(name)
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("100-episode mean return")
-    ax.set_title("CartPole-v1 PPO, SPEC 9 circuits 4 qubits x 5 layers, CleanQRL's config")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+            "steps_per_s_per_seed": round(steps / wall, 2), "episodes": run["episodes"]}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -121,13 +63,16 @@ def main(argv: list[str] | None = None) -> None:
     if not args.skip_peer:
         python = args.peer_python or peer_python(args.cleanqrl)
         for seed in args.seeds:
-            rows.append(run_peer(args.cleanqrl, args.out, args.steps, seed, args.device, python))
+            rows.append(run_peer(args.cleanqrl, args.out, args.steps, seed, args.device, python,
+                                 script="cleanqrl_ppo_peer.py"))
             print(json.dumps({k: v for k, v in rows[-1].items() if k != "episodes"}),
                   flush=True)
     with open(args.out / "rows.jsonl", "w") as f:
         for row in rows:
             f.write(json.dumps(row) + "\n")
-    plot(rows, args.out / "curves.png")
+    plot_curves(rows, args.out / "curves.png",
+                {"qrl": "qrl pqc PPO", "cleanqrl": "CleanQRL ppo_quantum.py"},
+                "CartPole-v1 PPO, SPEC 9 circuits 4 qubits x 5 layers, CleanQRL's config")
     print(f"wrote {args.out / 'rows.jsonl'} and {args.out / 'curves.png'}")
 
 

@@ -21,7 +21,6 @@ episodes, OUT/curves.png draws both sides' curves.
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -29,6 +28,13 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks._help import parser
+from benchmarks.side_by_side import (
+    curve,
+    plot_curves,
+    run_peer_script,
+    run_qrl_cartpole,
+    venv_python,
+)
 
 PEERS = Path(__file__).parent / "peers"
 PEER_VENV = PEERS / ".venv-purejaxrl"
@@ -46,59 +52,24 @@ def peer_pins() -> list[str]:
 
 def peer_python() -> Path:
     """The peer's interpreter, creating and filling its venv on first use."""
-    python = PEER_VENV / "bin" / "python"
-    stamp = PEER_VENV / ".installed"
-    if not stamp.exists():
-        subprocess.run([sys.executable, "-m", "venv", str(PEER_VENV)], check=True)
-        subprocess.run([str(python), "-m", "pip", "install", "-q", *peer_pins()], check=True)
-        stamp.touch()
-    return python
+    return venv_python(PEER_VENV, peer_pins())
 
 
 def run_peer(purejaxrl: Path, steps: int, seeds: list[int], python: Path) -> dict:
     """PureJaxRL's ppo.py, its seeds vmapped in one process: its JSON row."""
-    cmd = [str(python), str(PEERS / "purejaxrl_ppo_peer.py"), str(purejaxrl),
-           "--steps", str(steps), "--seeds", *map(str, seeds)]
-    start = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    wall = time.perf_counter() - start
-    rows = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
-    if proc.returncode or not rows:
-        return {"peer": "purejaxrl", "error": proc.stderr.strip().splitlines()[-3:]}
-    return dict(rows[-1], process_wall_s=round(wall, 2))
+    return run_peer_script([str(python), str(PEERS / "purejaxrl_ppo_peer.py"), str(purejaxrl),
+                            "--steps", str(steps), "--seeds", *map(str, seeds)], "purejaxrl")
 
 
 def run_qrl(out: Path, steps: int, seeds: list[int]) -> dict:
     """qrl's `--algo ppo --variant mlp` (PureJaxRL's config), the seeds vmapped in one process."""
-    from qrl.train.runs import load_metrics, series
-
-    folder = out / "qrl"
-    base = seeds[0]
-    if seeds != list(range(base, base + len(seeds))):
-        raise SystemExit("--seeds must be consecutive (qrl vmaps seeds base..base+n-1)")
-    cmd = [sys.executable, "-m", "experiments.cartpole", "--algo", "ppo", "--variant", "mlp",
-           "--seeds", str(len(seeds)), "--seed", str(base), "--steps", str(steps),
-           "--eval-every", "0", "--no-tensorboard", "--out", str(folder)]
-    start = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    wall = time.perf_counter() - start
-    if proc.returncode:
-        return {"peer": "qrl", "error": proc.stderr.strip().splitlines()[-3:]}
-    results = json.loads((folder / "results.json").read_text())
-    metrics = load_metrics(folder)
-    episodes = {str(base + k): [(int(f), float(r)) for f, r in zip(*series(recs), strict=True)]
-                for k, recs in sorted(metrics.items())}
-    return {"peer": "qrl", "seeds": seeds, "steps": steps, "process_wall_s": round(wall, 2),
-            "wall_s": results.get("wall_s"),
-            "steps_per_s": round(len(seeds) * steps / wall, 1), "episodes": episodes}
-
-
-def curve(episodes: list) -> tuple[np.ndarray, np.ndarray]:
-    """(env steps, 100-episode trailing means) of one seed's (step, return) episodes."""
-    from qrl.analysis.study_summary import training_mean
-
-    steps = np.asarray([s for s, _ in episodes], float)
-    return steps, training_mean(steps, np.asarray([r for _, r in episodes], float))
+    run = run_qrl_cartpole(out / "qrl", ("--algo", "ppo", "--variant", "mlp"), seeds, steps)
+    if "error" in run:
+        return {"peer": "qrl", "error": run["error"]}
+    return {"peer": "qrl", "seeds": seeds, "steps": steps,
+            "process_wall_s": round(run["wall_s"], 2), "wall_s": run["results"].get("wall_s"),
+            "steps_per_s": round(len(seeds) * steps / run["wall_s"], 1),
+            "episodes": run["episodes"]}
 
 
 def score(row: dict) -> dict:
@@ -180,29 +151,6 @@ def write_page(data_path: Path, page: Path) -> None:
     page.write_text(rewrite(page.read_text(), "purejaxrl", table(data), kind="bench"))
 
 
-def plot(rows: list[dict], path: Path) -> None:
-    """Both sides' per-seed learning curves (100-episode trailing mean of training returns)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for i, row in enumerate(r for r in rows if "error" not in r):
-        name = {"qrl": "qrl --algo ppo mlp", "purejaxrl": "PureJaxRL ppo.py"}[row["peer"]]
-        for k, eps in enumerate(row["episodes"].values()):
-            ax.plot(*curve(eps), color=f"C{i}", alpha=0.6, label=name if k == 0 else None)
-    for threshold in THRESHOLDS:
-        ax.axhline(threshold, color="grey", lw=0.8, ls=":")
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("100-episode mean return")
-    ax.set_title("CartPole-v1 PPO, PureJaxRL's config, one line per seed")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 def main(argv: list[str] | None = None) -> None:
     p = parser(__doc__)
     p.add_argument("--purejaxrl", type=Path, required=True,
@@ -241,7 +189,9 @@ def main(argv: list[str] | None = None) -> None:
     with open(args.out / "rows.jsonl", "w") as f:
         for row in rows:
             f.write(json.dumps(row) + "\n")
-    plot(rows, args.out / "curves.png")
+    plot_curves(rows, args.out / "curves.png",
+                {"qrl": "qrl --algo ppo mlp", "purejaxrl": "PureJaxRL ppo.py"},
+                "CartPole-v1 PPO, PureJaxRL's config, one line per seed", THRESHOLDS)
     print(f"wrote {args.out / 'rows.jsonl'} and {args.out / 'curves.png'}")
     if args.data:
         args.data.parent.mkdir(parents=True, exist_ok=True)

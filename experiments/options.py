@@ -27,6 +27,7 @@ from experiments._cli import (
     probability,
 )
 from qrl.agents.config import CHOICES
+from qrl.agents.ppo.config import PPOConfig
 from qrl.models.patch_conv import CONV_IMPLS
 from qrl.models.qnetwork import CIRCUIT_INITS
 from qrl.models.reupload_encoder import ENCODER_ACTIVATIONS
@@ -42,6 +43,7 @@ ALGOS = ("dqn", "ppo")
 DQN, PPO = ("dqn",), ("ppo",)
 ALGO_NAMES = {"dqn": "DQN", "ppo": "PPO"}
 PPO_CRITICS = ("same", "mlp", "mlp-small", "minatar", "minatar-small")
+PPO_DEFAULTS = PPOConfig()  # the PPO rows' defaults are its fields'
 """--critic: the actor's model with one output (same), or a classical network."""
 
 
@@ -202,26 +204,35 @@ OPTIONS: tuple[Option, ...] = (
                 "that fits"),
     Option("--learning-starts", type=positive, envs=("atari",),
            help="transitions before learning"),
-    Option("--num-steps", type=positive, default=128, field="agent.num_steps", envs=VECTOR,
-           algos=PPO, help="vector steps per rollout (each of the --envs envs steps this "
-                           "many times, then the update)"),
-    Option("--update-epochs", type=positive, default=4, field="agent.update_epochs",
+    Option("--num-steps", type=positive, default=PPO_DEFAULTS.num_steps, field="agent.num_steps",
+           envs=VECTOR, algos=PPO, help="vector steps per rollout (each of the --envs envs "
+                                        "steps this many times, then the update)"),
+    Option("--update-epochs", type=positive, default=PPO_DEFAULTS.update_epochs,
+           field="agent.update_epochs",
            envs=VECTOR, algos=PPO, help="passes over each rollout"),
-    Option("--minibatches", type=positive, default=4, field="agent.num_minibatches",
+    Option("--minibatches", type=positive, default=PPO_DEFAULTS.num_minibatches,
+           field="agent.num_minibatches",
            envs=VECTOR, algos=PPO, help="minibatches per pass (divides --envs x --num-steps)"),
-    Option("--gae-lambda", type=probability, default=0.95, field="agent.gae_lambda",
+    Option("--gae-lambda", type=probability, default=PPO_DEFAULTS.gae_lambda,
+           field="agent.gae_lambda",
            envs=VECTOR, algos=PPO, help="GAE's lambda"),
-    Option("--clip-eps", type=positive_float, default=0.2, field="agent.clip_eps",
+    Option("--clip-eps", type=positive_float, default=PPO_DEFAULTS.clip_eps,
+           field="agent.clip_eps",
            envs=VECTOR, algos=PPO, help="the policy ratio's clip range"),
-    Option("--value-clip", type=positive_or_off, default=0.2, field="agent.clip_value",
+    Option("--value-clip", type=positive_or_off, default=PPO_DEFAULTS.clip_value,
+           field="agent.clip_value",
            envs=VECTOR, algos=PPO, help="the value loss's clip range, or off"),
-    Option("--vf-coef", type=nonnegative_float, default=0.5, field="agent.vf_coef",
+    Option("--vf-coef", type=nonnegative_float, default=PPO_DEFAULTS.vf_coef,
+           field="agent.vf_coef",
            envs=VECTOR, algos=PPO, help="the value loss's weight"),
-    Option("--ent-coef", type=nonnegative_float, default=0.01, field="agent.ent_coef",
+    Option("--ent-coef", type=nonnegative_float, default=PPO_DEFAULTS.ent_coef,
+           field="agent.ent_coef",
            envs=VECTOR, algos=PPO, help="the entropy bonus's weight"),
-    Option("--max-grad-norm", type=positive_or_off, default=0.5, field="agent.max_grad_norm",
+    Option("--max-grad-norm", type=positive_or_off, default=PPO_DEFAULTS.max_grad_norm,
+           field="agent.max_grad_norm",
            envs=VECTOR, algos=PPO, help="clip the gradient's global norm to this, or off"),
-    Option("--anneal-lr", type=on_off, default="on", field="agent.anneal_lr", envs=VECTOR,
+    Option("--anneal-lr", type=on_off, default="on" if PPO_DEFAULTS.anneal_lr else "off",
+           field="agent.anneal_lr", envs=VECTOR,
            algos=PPO, metavar="{on,off}", help="anneal the learning rate linearly to 0"),
     Option("--critic", default="same", choices=PPO_CRITICS, field="agent.critic",
            envs=VECTOR, algos=PPO,

@@ -22,20 +22,24 @@ import time
 CONFIG = "configs/benchmarks/dqn_quantum_cartpole.yaml"
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__,
+def arguments(doc: str, steps: int) -> argparse.Namespace:
+    """The peer wrappers' command line (checkout, report folder, steps, seed, device)."""
+    p = argparse.ArgumentParser(description=doc,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("cleanqrl", help="a checkout of georgkruse/cleanqrl")
     p.add_argument("out", help="the folder for the script's result.json")
-    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--steps", type=int, default=steps)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default=None, help="PennyLane device (default: the config's)")
     p.add_argument("--diff-method", default=None, help="default: the config's")
-    args = p.parse_args()
+    return p.parse_args()
 
+
+def clocked_env_steps() -> list[float]:
+    """One torch thread, and `gym.make` wrapped so that every env step's time is appended to
+    the list returned (filled as the script runs)."""
     import gymnasium as gym
     import torch
-    import yaml
 
     torch.set_num_threads(1)
     clock: list[float] = []
@@ -48,10 +52,15 @@ def main() -> None:
             return out
 
     gym.make = lambda *a, **k: StepClock(make(*a, **k))
-    sys.path.insert(0, os.path.join(args.cleanqrl, "cleanqrl"))
-    from dqn_quantum import dqn_quantum
+    return clock
 
-    with open(os.path.join(args.cleanqrl, CONFIG)) as f:
+
+def script_config(args: argparse.Namespace, config_file: str) -> dict:
+    """The checkout's benchmark config with wandb and saving off and the run's own steps,
+    seed, report folder and (if given) device and diff method; the report folder made."""
+    import yaml
+
+    with open(os.path.join(args.cleanqrl, config_file)) as f:
         config = yaml.safe_load(f)
     config.update(wandb=False, save_model=False, total_timesteps=args.steps, seed=args.seed,
                   path=args.out, trial_name=f"seed{args.seed}")
@@ -60,6 +69,16 @@ def main() -> None:
     if args.diff_method:
         config["diff_method"] = args.diff_method
     os.makedirs(args.out, exist_ok=True)
+    sys.path.insert(0, os.path.join(args.cleanqrl, "cleanqrl"))
+    return config
+
+
+def main() -> None:
+    args = arguments(__doc__, 5000)
+    clock = clocked_env_steps()
+    config = script_config(args, CONFIG)
+    from dqn_quantum import dqn_quantum
+
     start = time.perf_counter()
     dqn_quantum(config)
     wall = time.perf_counter() - start
