@@ -538,7 +538,8 @@ def _hold_summary(arm, last100, reach):
             "process_wall_s": 1.0, "training_wall_s": 1.0, "params": 10,
             "target_steps": 200_000.0, "window": 100, "thresholds": [195.0, 475.0],
             "marks": [100_000.0, 200_000.0],
-            "runs": [{"seed": arm.budget.index("--seed") + k, "lr": arm.lrs[0],
+            "runs": [{"seed": arm.budget.index("--seed") + k,
+                      "lr": arm.lrs[0] if arm.lrs else "default",
                       "curve": [1.0, v], "reach": list(r), "last100": v, "final_eval": v,
                       "solved_at": None, "first10": 20.0, "episodes": 100}
                      for k, (v, r) in enumerate(zip(last100, reach, strict=True))]}
@@ -577,3 +578,70 @@ def test_answers_that_hold_report_from_summaries(tmp_path, monkeypatch):
     assert "| 1.00 [1.00, 1.00] |" in pair and pair.endswith("| yes |")
     assert "| A |" in pair  # fewer steps to 195 at delta 0.5
     assert "training mean" in text and "Not yet run." in text  # MinAtar: still not run
+
+
+# --- the policies study ---------------------------------------------------------------------
+
+POLICIES = STUDIES["policies"]
+
+
+def test_policies_arms_are_ppo_at_the_hold_budget_and_parse():
+    """Every PPO arm's command is a PPO run the CLI accepts, at answers-that-hold's budget
+    (200k env steps, an evaluation every 10k; 5 seeds x 1e-3, 3e-3 on MinAtar), and every
+    pair names a PPO arm of this study and a DDQN arm of answers-that-hold."""
+    from experiments import cartpole, minatar
+
+    for arm in POLICIES.arms:
+        module = cartpole if arm.env == "cartpole" else minatar
+        argv = arm.argv()
+        config = module.config_from_args(module.parser("ppo").parse_args(argv[argv.index(
+            "--algo"):] if arm.env == "cartpole" else argv))
+        assert config.algo == "ppo" and config.total_frames == 200_000
+        if arm.env == "cartpole":
+            assert config.seeds == 25 and config.seed == 0 and config.eval_every_frames == 10_000
+    pqc = cartpole.config_from_args(cartpole.parser("ppo").parse_args(
+        POLICIES.select(["ppo-pqc"])[0].argv()))
+    assert pqc.env.num_envs == 5 and pqc.agent.lr == 1e-2
+    assert dict(pqc.agent.group_lrs) == {"output_scale": 0.1}
+    hold = {a.key for a in HOLD.arms}
+    for mine, theirs in POLICIES.pairs:
+        assert mine in {a.key for a in POLICIES.arms} and theirs in hold
+    assert POLICIES.reference == "answers-that-hold"
+
+
+def test_policies_report_sets_each_policy_against_its_q_function(tmp_path):
+    """ppo-pqc (8 runs) reaches 195 at 10k-17k steps in every run; answers-that-hold's pqc
+    (its DDQN arm, 8 runs) in 2 runs at 190k and 200k. By hand: PPO's 50% is its 4th
+    smallest reach, 13k, DDQN's never; P(PPO run beats DDQN run) = 1 on the final means.
+    The DDQN rows come from answers-that-hold's data folder beside the study's own."""
+    from qrl.analysis.study_report import write_report
+
+    data = tmp_path / "data"
+    (data / "policies").mkdir(parents=True)
+    (data / "answers-that-hold").mkdir()
+    ppo = POLICIES.select(["ppo-pqc"])[0]
+    dqn = HOLD.select(["pqc"])[0]
+    fast = _hold_summary(ppo, [480.0 + k for k in range(8)],
+                         [(10_000 + 1000 * k, None) for k in range(8)])
+    slow = _hold_summary(dqn, [20.0 + k for k in range(8)],
+                         [(190_000 + 10_000 * k if k < 2 else None, None) for k in range(8)])
+    (data / "policies" / f"{ppo.name}.json").write_text(json.dumps(fast))
+    (data / "answers-that-hold" / f"{dqn.name}.json").write_text(json.dumps(slow))
+    page = tmp_path / "page.md"
+    page.write_text((REPO / "docs" / "results" / "policies.md").read_text())
+    written = write_report(POLICIES, POLICIES.arms, data / "policies", page, tmp_path / "f",
+                           {}, None, deltas=(0.5, 0.9), reps=300)
+    text = page.read_text()
+    rows = {line.split(" | ")[0]: line for line in text.splitlines() if line.startswith("| pqc")}
+    policy = rows["| pqc 4 qubits x 5 layers as a policy (PPO, CleanQRL's PPO config)"]
+    assert policy.split(" | ")[1:3] == ["8", "8 of 8"] and policy.split(" | ")[3][:5] == "13k ["
+    q = rows["| pqc 4 qubits x 5 layers, qrl's protocol (Q-function: answers-that-hold)"]
+    assert q.split(" | ")[1:3] == ["8", "2 of 8"] and q.split(" | ")[3].startswith("never [")
+    assert "| pqc 4 qubits x 5 layers, CleanQRL's protocol (Q-function: answers-that-hold) | "\
+        "not run |" in text
+    pair = next(line for line in text.splitlines() if line.startswith("| ppo-pqc vs pqc |"))
+    assert "| 1.00 [1.00, 1.00] |" in pair and "| A |" in pair and pair.endswith("| yes |")
+    assert not any(line.startswith("| ppo-pqc vs ppo") for line in text.splitlines())
+    assert "`ppo-reup5" in text  # the commands table lists every arm
+    assert (tmp_path / "f" / "policies-cartpole-curves.png") in written
+    assert "<!-- study:policy-minatar -->\nNot yet run." in text

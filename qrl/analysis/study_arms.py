@@ -9,6 +9,10 @@ the default rate (1e-3).
 one rate, 100 seeds x 200k steps, run as four processes (parts) of 25 seeds with seed bases
 0, 25, 50, 75, so several `run` processes share an arm; MinAtar arms 5 seeds x 200k steps at
 `--lr 1e-3 3e-3` side by side.
+
+"policies" (docs/results/policies.md): the same models trained as policies (PPO), 25 seeds x
+200k env steps per CartPole arm and the answers-that-hold MinAtar Breakout budget, each set
+against its answers-that-hold DDQN arm (`Study.pairs`).
 """
 
 from __future__ import annotations
@@ -150,13 +154,55 @@ HOLD_MINATAR_ARMS = tuple(
     if key in ("reupload", "minatar-small"))
 
 
+POLICY_SEEDS = 25  # per CartPole PPO arm (one part; more parts add seeds 25, 50, ...)
+PPO = ("--algo", "ppo")
+
+
+def _policy_cartpole(name: str, label: str, lr: str | None, *flags: str,
+                     size: str = "hybrid") -> Arm:
+    """One policies CartPole PPO arm's first part: POLICY_SEEDS seeds from 0, the
+    answers-that-hold budget (200k env steps, an evaluation every 10k)."""
+    rate = ("--lr", lr) if lr else ()
+    return Arm(f"{name}-s0", "cartpole", label, (*PPO, *flags), size=size,
+               lrs=(lr,) if lr else (), group=name,
+               budget=("--seeds", str(POLICY_SEEDS), "--seed", "0", "--steps",
+                       str(HOLD_STEPS), *HOLD_EVAL, *rate, "--no-tensorboard"))
+
+
+# PPO's rates for the hybrid and mlp-small: the best of a 5-seed x 50k-step pilot from
+# 2.5e-4 (PureJaxRL's) up (docs/results/policies.md); pqc takes CleanQRL's PPO config.
+POLICY_CARTPOLE_ARMS = (
+    _policy_cartpole("ppo-pqc", "pqc 4 qubits x 5 layers as a policy (PPO, CleanQRL's PPO "
+                     "config)", None, "--variant", "pqc", "--layers", "5", "--envs", "5",
+                     "--lr", "1e-2", "--lr-output-scale", "0.1"),
+    _policy_cartpole("ppo-reup5-3e-3", "re-uploading hybrid, 5 qubits x 5 layers, as a "
+                     "policy (PPO) at 3e-3", "3e-3", *REUP, "--variant", "D5D"),
+    _policy_cartpole("ppo-mlp-small-1e-2", "classical mlp-small as a policy (PPO) at 1e-2",
+                     "1e-2", "--variant", "mlp-small", size="classical-small"),
+)
+POLICY_MINATAR_ARMS = (
+    Arm("mn-breakout-ppo-reupload", "minatar", "re-uploading hybrid C5D, 5 x 5, as a policy "
+        "(PPO)", (*PPO, *REUP, "--variant", "C5D"), game="breakout", lrs=HOLD_MINATAR_LRS,
+        budget=("--seeds", str(HOLD_MINATAR_SEEDS), "--steps", str(MINATAR_STEPS),
+                "--lr", *HOLD_MINATAR_LRS, "--no-tensorboard")),
+)
+# (PPO arm, the answers-that-hold DDQN arm it is set against), same model and env steps
+POLICY_PAIRS = (("ppo-pqc", "pqc-cleanqrl"), ("ppo-pqc", "pqc"),
+                ("ppo-reup5-3e-3", "reup5-3e-3"), ("ppo-mlp-small-1e-2", "mlp-small-1e-3"),
+                ("mn-breakout-ppo-reupload", "mn-breakout-reupload"))
+
+
 @dataclass(frozen=True)
 class Study:
     """A study: its name (its page docs/results/<name>.md and data folder
-    docs/results/data/<name>/) and its arms in order."""
+    docs/results/data/<name>/) and its arms in order. `reference`: another study whose
+    summaries this one's report reads beside its own, for the arms `pairs` sets against
+    this study's (its arm, the other study's arm)."""
 
     name: str
     arms: tuple[Arm, ...]
+    reference: str = ""
+    pairs: tuple[tuple[str, str], ...] = ()
 
     @property
     def cartpole(self) -> tuple[Arm, ...]:
@@ -193,6 +239,8 @@ class Study:
 STUDIES = {
     "what-makes-it-learn": Study("what-makes-it-learn", ARMS),
     "answers-that-hold": Study("answers-that-hold", HOLD_CARTPOLE_ARMS + HOLD_MINATAR_ARMS),
+    "policies": Study("policies", POLICY_CARTPOLE_ARMS + POLICY_MINATAR_ARMS,
+                      reference="answers-that-hold", pairs=POLICY_PAIRS),
 }
 DEFAULT_STUDY = "what-makes-it-learn"
 

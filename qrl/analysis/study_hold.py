@@ -25,6 +25,7 @@ from qrl.analysis.study_report import (
     SEED,
     ArmRun,
     _ci,
+    _figure_curves,
     _figure_intervals,
     _figure_profiles,
     _head,
@@ -40,6 +41,7 @@ REACH = ("the env steps at which each run's 100-episode training mean (not an ev
          "first reached the threshold; a sample complexity is the steps by which that "
          "fraction of the runs had")
 CONFIDENCE = 0.95
+CURVE_LABEL = "IQM over runs of the 100-episode training mean"
 
 
 def _steps(x: float) -> str:
@@ -100,18 +102,22 @@ def final_table(runs: Sequence[ArmRun], reps: int = REPS
     return "\n".join(lines), scores, (point, ci)
 
 
-def pairs_table(runs: Sequence[ArmRun], deltas: Sequence[float], reps: int = REPS) -> str:
-    """For every pair of CartPole arms: the probability that a run of A beats one of B
-    (rliable, on the final 100-episode mean) and whether A's sample complexity beats B's
-    at each threshold and delta ("A", "B": whose bootstrap interval lies wholly below the
-    other's; "-": neither); "differ" when the probability's interval leaves 0.5
-    or any sample-complexity test says so (Markdown)."""
+def pairs_table(runs: Sequence[ArmRun], deltas: Sequence[float], reps: int = REPS,
+                only: Sequence[tuple[str, str]] | None = None) -> str:
+    """For every pair of CartPole arms (or the pairs `only` names, those with both arms
+    summarised): the probability that a run of A beats one of B (rliable, on the final
+    100-episode mean) and whether A's sample complexity beats B's at each threshold and
+    delta ("A", "B": whose bootstrap interval lies wholly below the other's; "-": neither);
+    "differ" when the probability's interval leaves 0.5 or any sample-complexity test says
+    so (Markdown)."""
     from qrl.analysis.sample_complexity import outperforms
 
     arms = _arms(runs)
+    chosen = list(itertools.combinations(arms, 2)) if only is None else [
+        (a, b) for a, b in only if a in arms and b in arms]
     pairs = {f"{a} vs {b}": (arms[a][0].scores[arms[a][1]][:, None],
                              arms[b][0].scores[arms[b][1]][:, None])
-             for a, b in itertools.combinations(arms, 2)}
+             for a, b in chosen}
     p_imp, ci_imp = improvement(pairs, reps) if pairs else ({}, {})
     thresholds = next((r.thresholds for r in runs if r.thresholds), ())
     cols = [f"fewer steps to {t:.0f} for {d:.0%}" for t in thresholds for d in deltas]
@@ -120,7 +126,7 @@ def pairs_table(runs: Sequence[ArmRun], deltas: Sequence[float], reps: int = REP
              "0.5, or a sample complexity says A or B.", "",
              "| A vs B | P(A beats B) [95% CI] | " + " | ".join(cols) + " | differ? |",
              "|---|---|" + "---|" * len(cols) + "---|"]
-    for (a, b), key in zip(itertools.combinations(arms, 2), pairs, strict=True):
+    for (a, b), key in zip(chosen, pairs, strict=True):
         p = float(np.ravel(p_imp[key])[0])
         lo, hi = (float(v) for v in np.ravel(ci_imp[key]))
         significant = not lo <= 0.5 <= hi
@@ -189,7 +195,9 @@ def hold_report(study: Study, runs: Sequence[ArmRun | tuple[Arm, str]], text: st
         _figure_profiles(scores, np.linspace(0, 500, 101), out2,
                          r"final 100-episode training mean $\tau$",
                          min(reps, FIGURE_REPS))
-        written += [out, out2]
+        out3 = figures / f"{study.name}-cartpole-curves.png"
+        _figure_curves(done, out3, min(reps, FIGURE_REPS), CURVE_LABEL, done[0].thresholds)
+        written += [out, out2, out3]
     elif cart:
         print("note: no CartPole summary: its tables are left as they are", file=sys.stderr)
     if any(isinstance(r, ArmRun) for r in mini):

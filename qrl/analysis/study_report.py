@@ -363,9 +363,11 @@ def _figure_profiles(score_dict: Mapping[str, np.ndarray], taus: np.ndarray, pat
     plt.close(fig)
 
 
-def _figure_curves(runs: Sequence[ArmRun], path: Path, reps: int = FIGURE_REPS) -> None:
+def _figure_curves(runs: Sequence[ArmRun], path: Path, reps: int = FIGURE_REPS,
+                   ylabel: str = "IQM of the last-100 return (5 seeds)",
+                   thresholds: Sequence[float] = (SOLVED,)) -> None:
     """IQM over seeds of the last-100 mean against env steps, each arm at its best lr, with
-    stratified-bootstrap 95% bands (rliable)."""
+    stratified-bootstrap 95% bands (rliable); a dashed line at each threshold."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -384,11 +386,13 @@ def _figure_curves(runs: Sequence[ArmRun], path: Path, reps: int = FIGURE_REPS) 
 
         point, ci = _bootstrap(data, iqm_per_mark, reps)
         steps = r.marks[ok] / 1000
-        ax.plot(steps, point["x"], label=f"{r.arm.name} @ {lr}")
+        label = f"{r.arm.name} @ {lr}" if lr != "default" else r.arm.name
+        ax.plot(steps, point["x"], label=f"{label} ({curve.shape[0]} runs)")
         ax.fill_between(steps, ci["x"][0], ci["x"][1], alpha=0.15)
-    ax.axhline(SOLVED, color="grey", lw=0.8, ls="--")
+    for t in thresholds:
+        ax.axhline(t, color="grey", lw=0.8, ls="--")
     ax.set_xlabel("env steps per seed (thousands)")
-    ax.set_ylabel("IQM of the last-100 return (5 seeds)")
+    ax.set_ylabel(ylabel)
     ax.legend(fontsize=7)
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
@@ -474,7 +478,16 @@ def write_report(study: Study, arms: Sequence[Arm], data: Path, page: Path, figu
         rows += [f"| `{a.name}` | `{a.command()}` |" for a in study.arms]  # every arm, always
         text = rewrite(text, "commands", "\n".join(rows))
     figures.mkdir(parents=True, exist_ok=True)
-    if study.name == "answers-that-hold":
+    if study.reference:
+        from qrl.analysis.study_arms import study as named
+        from qrl.analysis.study_policies import policies_report
+
+        other = named(study.reference)
+        wanted = sorted({b for _, b in study.pairs})
+        refs = load_summaries(data.parent / other.name, other.select(wanted))
+        text, written = policies_report(study, runs, refs, text, figures, machine, deltas,
+                                        reps)
+    elif study.name == "answers-that-hold":
         from qrl.analysis.study_hold import hold_report
 
         text, written = hold_report(study, runs, text, figures, machine, deltas, reps)

@@ -71,7 +71,8 @@ def summarize_folder(folder: Path, arm: Arm, process_wall: float | None = None,
     if not isinstance(grid, list):
         agent = run.config.get("agent")
         agent = agent if isinstance(agent, dict) else {}
-        lr = agent.get("learning_rate", agent.get("lr_start"))  # lr_start: before its rename
+        lr = agent.get("learning_rate", agent.get("lr_start", agent.get("lr")))  # lr_start:
+        # DQN's before its rename; lr: PPO's
         grid = [{"lr": lr, "seed": int(base) + k} for k in range(len(last100))]
     if len(grid) != len(last100) or len(solved) != len(last100) or None in last100:
         raise ValueError(f"{folder}: results.json does not match its grid")
