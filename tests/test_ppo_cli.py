@@ -99,6 +99,27 @@ def test_a_ppo_run_writes_its_folder(capsys, tmp_path):
     assert sum(r["updates"] for r in train if r["frames"] <= 256) <= 2 * 8  # 8 rounds a seed
 
 
+@pytest.mark.slow  # ~20-40 s of compiling the conv actor and critic (CI time)
+def test_a_minatar_ppo_run_trains_a_policy_over_the_games_actions(capsys, tmp_path):
+    """`experiments.minatar --algo ppo`: a Breakout run writes a PPO folder whose records
+    carry PPO's metrics; the first rounds' entropy lies in (log 2, log 3]: a policy over
+    Breakout's 3 actions (not 2, not a Q-network's argmax)."""
+    out = tmp_path / "mn"
+    code, stdout, err = cli(capsys, minatar, "--algo", "ppo", "--game", "breakout",
+                            "--variant", "minatar-small", *TINY, "--steps", "128",
+                            "--chunk", "32", "--eval-every", "0", "--out", out)
+    assert code == 0, err
+    assert json.loads(stdout.splitlines()[-1])["finished"]
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["algo"] == "ppo" and "Breakout" in saved["env"]["name"]
+    train = [r for r in records(out) if r["kind"] == "train"]
+    learned = [r for r in train if r["entropy"] is not None]
+    assert learned and all(0 < r["entropy"] <= np.log(3) + 1e-6 for r in learned)
+    # a few small updates keep the first policy near uniform over 3 actions: above log 2
+    assert learned[0]["entropy"] > np.log(2) + 0.1
+    assert all(r["value_loss"] is not None and np.isfinite(r["value_loss"]) for r in learned)
+
+
 @pytest.mark.slow  # CI time; test_ppo_loop's checkpoint-resume test stays fast
 def test_a_stopped_ppo_run_resumes_exactly(capsys, tmp_path):
     """Stopped after 2 chunks (step 40: mid-round, the rollout part-filled), resumed with
