@@ -197,9 +197,9 @@ def test_shift_rule_on_exact_counts_is_the_exact_gradient(monkeypatch, arch):
     ct = jax.random.normal(jax.random.PRNGKey(2), (3, len(c.readouts)))
     exact = compile_circuit(c, "backprop")
     f = shot_readouts(c, 64)
-    ref = jax.grad(lambda x, w: jnp.sum(exact(x, w) * ct), argnums=(0, 1))(x, w)
-    got = jax.grad(lambda x, w: jnp.sum(f(x, w, jax.random.PRNGKey(3)) * ct),
-                   argnums=(0, 1))(x, w)
+    ref = jax.jit(jax.grad(lambda x, w: jnp.sum(exact(x, w) * ct), argnums=(0, 1)))(x, w)
+    got = jax.jit(jax.grad(lambda x, w: jnp.sum(f(x, w, jax.random.PRNGKey(3)) * ct),
+                           argnums=(0, 1)))(x, w)  # both jitted: eagerly each op compiles alone
     for g, r in zip(got, ref, strict=True):
         assert np.abs(np.asarray(r)).max() > 0.05            # not vacuous
         np.testing.assert_allclose(g, r, atol=2e-5)
