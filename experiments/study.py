@@ -1,11 +1,13 @@
-"""The studies (what makes a hybrid learn, answers that hold): run a study's arms, keep each
-finished arm's compact summary in the repository, then write its page from the summaries.
+"""The studies (what makes a hybrid learn, answers that hold, policies): run a study's arms,
+keep each finished arm's compact summary in the repository, then write its page from the
+summaries.
 
     python -m experiments.study run --root runs/study                 # every arm, restartable
     python -m experiments.study run --root runs/study --only cartpole # or minatar, a game, an arm
     python -m experiments.study summarize --root runs/study           # summaries from run folders
     python -m experiments.study report                                # tables + figures
     python -m experiments.study run --study answers-that-hold --root runs/hold
+    python -m experiments.study run --study policies --root runs/policies  # PPO against DDQN
 
 `run` starts each arm's command (qrl/analysis/study_arms.py) with `--out ROOT/<arm>`, one
 after the other; an arm whose folder holds a finished run is skipped, an interrupted one is
