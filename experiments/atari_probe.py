@@ -23,7 +23,7 @@ def row(name: str, frames: str, p: Probe) -> str:
             f"{p.wait_fraction:>8.2f}{p.q_std:>9.1e}   {share}")
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     p = Parser(prog="python -m experiments.atari_probe", description=description(__doc__))
     p.add_argument("runs", nargs="*", type=Path, help="Atari run folders (newest checkpoint)")
     p.add_argument("--random", action="store_true", help="also probe uniformly random play")
@@ -37,7 +37,7 @@ def main() -> int:
     p.add_argument("--run-seed", type=int, default=0, help="which of a run's seeds to play")
     p.add_argument("--seed", type=int, default=0, help="the probe's games and exploration")
     p.add_argument("--out", type=Path, help="also write every probe's games to this JSON file")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     if not 0.0 <= args.epsilon <= 1.0:
         raise ConfigError(f"--epsilon must be in [0, 1], got {args.epsilon}")
     if not args.runs and not args.random:

@@ -11,7 +11,7 @@ from qrl.analysis.random_play import random_play
 from qrl.envs.atari import check_game
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     p = Parser(prog="python -m experiments.random_play", description=description(__doc__))
     p.add_argument("--game", default="breakout")
     p.add_argument("--games", type=positive, default=400, help="finished games to average")
@@ -20,7 +20,7 @@ def main() -> int:
     p.add_argument("--sticky", type=float, default=0.0,
                    help="repeat_action_probability (Machado et al. 2018: 0.25)")
     p.add_argument("--out", type=Path, help="also write every game's return to this JSON file")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     check_game(args.game)  # one ConfigError line for an unknown game or a missing ROM;
     # a bad --sticky gets its one line from make_atari's check_game_options
     result = random_play(args.game, args.games, args.envs, args.seed, args.sticky)

@@ -1,7 +1,9 @@
-"""Shared test helpers: an independent Cirq translation of qrl circuits."""
+"""Shared test helpers: a CLI run in-process as `python -m` runs it, and an independent Cirq
+translation of qrl circuits."""
 
 from __future__ import annotations
 
+import inspect
 import os
 import shutil
 import subprocess
@@ -77,6 +79,31 @@ def pytest_unconfigure(config):
     path = getattr(config, "_qrl_xla_cache", None)
     if path:
         shutil.rmtree(path, ignore_errors=True)
+
+
+def main_exit(capsys, module, *argv) -> tuple[int, str, list[str]]:
+    """(exit status, stdout, stderr lines) of `python -m <module> *argv`, run in-process:
+    `module.main(argv)` called as the module's `if __name__ == "__main__":` block calls it
+    (`guarded(main)` or a bare `main()`), without a new interpreter importing jax (seconds a
+    call). An exception the entry point lets through (a traceback) fails the test."""
+    from experiments._cli import guarded  # not at the top: jax is imported after configure
+
+    entry = inspect.getsource(module).rsplit('if __name__ == "__main__":', 1)[-1].strip()
+
+    def call():
+        return module.main([str(a) for a in argv])
+
+    def bare():
+        call()
+        raise SystemExit(0)  # the module's end
+
+    runs = {"guarded(main)": lambda: guarded(call), "main()": bare}
+    assert entry in runs, f"{module.__name__}'s __main__ runs {entry[:60]!r}: teach main_exit"
+    with pytest.raises(SystemExit) as exit_:
+        runs[entry]()
+    captured = capsys.readouterr()
+    return exit_.value.code, captured.out, captured.err.splitlines()
+
 
 cirq = pytest.importorskip("cirq")
 

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from experiments import atari_probe
 from qrl.agents.config import DDQNConfig
 from qrl.analysis.atari_probe import load_q_function, probe
 from qrl.envs.atari import make_atari
@@ -17,6 +18,8 @@ from qrl.errors import ConfigError
 from qrl.models.qnetwork import ModelConfig, make_q_network
 from qrl.train.checkpoint import Checkpoints
 from qrl.train.config import EnvConfig, RunConfig
+
+from conftest import main_exit
 
 
 def always(action):
@@ -126,8 +129,9 @@ def test_cli_probes_a_run_and_random_play(tmp_path):
     ([], "name at least one run folder"),
     (["--random", "--game", "breakout", "--epsilon", "2"], "epsilon"),
 ])
-def test_cli_bad_input_is_one_line_and_exit_2(args, message):
-    res = subprocess.run([sys.executable, "-m", "experiments.atari_probe", *args],
-                         capture_output=True, text=True)
-    assert res.returncode == 2, res.stderr
-    assert message in res.stderr and len(res.stderr.strip().splitlines()) == 1
+def test_cli_bad_input_is_one_line_and_exit_2(capsys, tmp_path, monkeypatch, args, message):
+    monkeypatch.chdir(tmp_path)  # nosuch-run is looked for (and must not be made) here
+    code, _, err = main_exit(capsys, atari_probe, *args)
+    assert code == 2, err
+    assert len(err) == 1 and message in err[0], err
+    assert list(tmp_path.iterdir()) == []

@@ -24,14 +24,9 @@ import pytest
 from experiments import atari, cartpole, minatar
 from experiments._cli import guarded
 
+from conftest import main_exit
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def cli(capsys, module, *argv: str) -> tuple[int, list[str]]:
-    """(exit status, stderr lines) of `module.main(argv)` run as its __main__ runs it."""
-    with pytest.raises(SystemExit) as exit_:
-        guarded(lambda: module.main([str(a) for a in argv]))
-    return exit_.value.code, capsys.readouterr().err.splitlines()
 
 
 BAD = [
@@ -70,7 +65,7 @@ BAD = [
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(capsys, tmp_path, module, argv, says):
     out = tmp_path / "run"
     dry = "--dry-run" in argv
-    code, err = cli(capsys, module, *argv, *([] if dry else ["--out", out]))
+    code, _, err = main_exit(capsys, module, *argv, *([] if dry else ["--out", out]))
     assert code == 2
     assert len(err) == 1 and err[0].startswith("error: ") and says in err[0], err
     assert not out.exists()
@@ -84,7 +79,7 @@ def test_bad_out_paths_are_one_line_and_make_nothing(capsys, tmp_path, monkeypat
     """Each gave a traceback (the non-UTF-8 one after a half-made folder); '' wrote the run
     into the current folder. Planted: Parser.add_argument not swapping in path_arg."""
     monkeypatch.chdir(tmp_path)
-    code, err = cli(capsys, cartpole, "--variant", "mlp", "--steps", "100", "--out", name)
+    code, _, err = main_exit(capsys, cartpole, "--variant", "mlp", "--steps", "100", "--out", name)
     assert code == 2 and len(err) == 1 and says in err[0], err
     assert os.listdir(tmp_path) == []
 
@@ -102,7 +97,8 @@ def test_out_naming_a_file_or_a_path_under_a_file(capsys, tmp_path):
     file = tmp_path / "afile"
     file.write_text("keep")
     for out, says in ((file, "is a file"), (file / "run", "cannot create the run folder")):
-        code, err = cli(capsys, cartpole, "--variant", "mlp", "--steps", "100", "--out", out)
+        code, _, err = main_exit(capsys, cartpole, "--variant", "mlp", "--steps", "100",
+                                 "--out", out)
         assert code == 2 and len(err) == 1 and says in err[0], err
     assert file.read_text() == "keep"
 
@@ -112,7 +108,7 @@ def test_a_fresh_run_refuses_an_earlier_runs_files(capsys, tmp_path, left):
     """Old metrics without a config.json: a new run there would append to them."""
     out = tmp_path / "run"
     (out / left).mkdir(parents=True)
-    code, err = cli(capsys, cartpole, "--variant", "mlp", "--steps", "100", "--out", out)
+    code, _, err = main_exit(capsys, cartpole, "--variant", "mlp", "--steps", "100", "--out", out)
     assert code == 2 and len(err) == 1 and f"holds {left} of an earlier run" in err[0], err
     assert os.listdir(out) == [left]
 
@@ -123,8 +119,8 @@ def test_unwritable_out_folder_is_one_line(capsys, tmp_path, monkeypatch):
         raise PermissionError(errno.EACCES, "Permission denied", str(self))
 
     monkeypatch.setattr(Path, "mkdir", refuse)
-    code, err = cli(capsys, cartpole, "--variant", "mlp", "--steps", "100",
-                    "--out", tmp_path / "ro" / "run")
+    code, _, err = main_exit(capsys, cartpole, "--variant", "mlp", "--steps", "100",
+                             "--out", tmp_path / "ro" / "run")
     assert code == 2 and len(err) == 1 and "Permission denied" in err[0], err
     assert "writable --out" in err[0]
 
@@ -166,7 +162,7 @@ def test_full_disk_is_one_line_naming_the_path_and_keeps_checkpoints(capsys, tmp
             raise RuntimeError("write failed") from err
 
     monkeypatch.setattr("qrl.train.jax_loop.train_jax", full)
-    code, err = cli(capsys, cartpole, "--variant", "mlp", "--steps", "100", "--out", out)
+    code, _, err = main_exit(capsys, cartpole, "--variant", "mlp", "--steps", "100", "--out", out)
     assert code == 2
     assert len([e for e in err if e.startswith("error:")]) == 1
     assert str(out / "metrics") in err[-1] and "disk is full" in err[-1]

@@ -9,8 +9,11 @@ from pathlib import Path
 
 import pytest
 
+from experiments import atari
 from experiments.atari import dry_run, parser
 from qrl.models.variants import PAPER_VARIANTS
+
+from conftest import main_exit
 
 pytest.importorskip("ale_py")
 
@@ -103,12 +106,11 @@ def test_dry_run_command_line_prints_one_json_line():
     (("--variant", "D10X", "--game", "breakout"), "D10X", ("D10Q", "C15D", "classical-small")),
     (("--variant", "D10Q", "--game", "pongg"), "pongg", ("pong", "breakout")),
 ])
-def test_unknown_names_exit_2_with_one_line_naming_the_choices(argv, bad, names):
-    proc = cli(*argv, "--dry-run")
-    assert proc.returncode == 2
-    assert proc.stdout == ""
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
+def test_unknown_names_exit_2_with_one_line_naming_the_choices(capsys, argv, bad, names):
+    code, out, lines = main_exit(capsys, atari, *argv, "--dry-run")
+    assert code == 2
+    assert out == ""
+    assert len(lines) == 1, lines
     assert lines[0].startswith("error: ") and repr(bad) in lines[0]
     assert all(name in lines[0] for name in names)
-    assert "Traceback" not in proc.stderr
+    assert not any("Traceback" in line for line in lines)

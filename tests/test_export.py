@@ -9,11 +9,14 @@ import numpy as np
 import pytest
 from cirq.contrib.qasm_import import circuit_from_qasm
 
+from qrl import export
 from qrl.export import random_values
 from qrl.models.variants import parse_variant
 from qrl.quantum import build_circuit
 from qrl.quantum.circuit.export import to_cirq
 from qrl.quantum.compile import final_state
+
+from conftest import main_exit
 
 
 def cli(*args):
@@ -67,8 +70,7 @@ def test_to_cirq_matches_statevector_with_phase():
     (("--variant", "nature"), "classical"),
     (("--variant", "D4Q", "--actions", "9"), "2n-1"),
 ])
-def test_cli_errors(args, needle):
-    result = cli(*args)
-    assert result.returncode == 2 and result.stdout == ""
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and needle in lines[0]
+def test_cli_errors(capsys, args, needle):
+    code, out, err = main_exit(capsys, export, *args)
+    assert code == 2 and out == ""
+    assert len(err) == 1 and needle in err[0], err

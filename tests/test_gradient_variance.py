@@ -1,9 +1,6 @@
 """The gradient-variance study: estimator, fit, McClean circuits, gradients and the CLI."""
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -29,10 +26,9 @@ from qrl.studies.mcclean import (
     theta_gradients,
 )
 
-from conftest import cirq_gate, cirq_reference
+from conftest import cirq_gate, cirq_reference, main_exit
 
 cirq = pytest.importorskip("cirq")
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_single_qubit_variance_is_analytic():
@@ -180,11 +176,6 @@ def test_small_study_random_circuit_slope_is_negative():
     assert all(r["stderr"] > 0 for r in rows)
 
 
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "experiments.gradient_variance", *args],
-                          cwd=ROOT, capture_output=True, text=True, timeout=600)
-
-
 @pytest.mark.parametrize("args,needle", [
     (["--samples", "0"], "samples"),
     (["--families", "mcclean", "nonsense"], "unknown family"),
@@ -194,11 +185,14 @@ def run_cli(*args):
     (["--qubits", "40"], "qubit"),
     (["--qubits", "2", "3", "--families", "paper"], "4..16"),
 ])
-def test_cli_bad_arguments_give_one_line_and_exit_2(args, needle):
-    result = run_cli(*args, "--out", "/nonexistent/never-written")
-    assert result.returncode == 2
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and needle in lines[0], result.stderr
+def test_cli_bad_arguments_give_one_line_and_exit_2(capsys, tmp_path, args, needle):
+    from experiments import gradient_variance
+
+    out = tmp_path / "never-written"
+    code, _, err = main_exit(capsys, gradient_variance, *args, "--out", out)
+    assert code == 2
+    assert len(err) == 1 and needle in err[0], err
+    assert not out.exists()
 
 
 def test_cli_small_run_writes_csv_json_png(tmp_path):

@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 from experiments import cartpole, minatar
-from experiments._cli import guarded
 from qrl.agents.config import DDQNConfig
 from qrl.agents.ppo.config import PPOConfig
 from qrl.models.qnetwork import ModelConfig
@@ -28,16 +27,10 @@ from qrl.train.config import EnvConfig, RunConfig
 from qrl.train.control import Interrupted
 from qrl.train.runner import run
 
+from conftest import main_exit
+
 TINY = ["--seeds", "2", "--envs", "2", "--num-steps", "16", "--minibatches", "2",
         "--update-epochs", "1", "--no-tensorboard"]
-
-
-def cli(capsys, module, *argv) -> tuple[int, str, list[str]]:
-    """(exit status, stdout, stderr lines) of `module.main(argv)` as its __main__ runs it."""
-    with pytest.raises(SystemExit) as exit_:
-        guarded(lambda: module.main([str(a) for a in argv]))
-    captured = capsys.readouterr()
-    return exit_.value.code, captured.out, captured.err.splitlines()
 
 
 def records(out: Path, seeds: int = 2) -> list[dict]:
@@ -72,10 +65,10 @@ def ppo_config(**kw) -> RunConfig:
 
 def test_a_ppo_run_writes_its_folder(capsys, tmp_path):
     out = tmp_path / "run"
-    code, stdout, err = cli(capsys, cartpole, "--algo", "ppo", "--variant", "mlp", *TINY,
-                            "--steps", "256", "--chunk", "32", "--eval-every", "128",
-                            "--clip-eps", "0.3", "--ent-coef", "0", "--value-clip", "off",
-                            "--out", out)
+    code, stdout, err = main_exit(capsys, cartpole, "--algo", "ppo", "--variant", "mlp", *TINY,
+                                  "--steps", "256", "--chunk", "32", "--eval-every", "128",
+                                  "--clip-eps", "0.3", "--ent-coef", "0", "--value-clip", "off",
+                                  "--out", out)
     assert code == 0, err
     assert json.loads(stdout.splitlines()[-1])["finished"]
     saved = json.loads((out / "config.json").read_text())
@@ -105,9 +98,9 @@ def test_a_minatar_ppo_run_trains_a_policy_over_the_games_actions(capsys, tmp_pa
     carry PPO's metrics; the first rounds' entropy lies in (log 2, log 3]: a policy over
     Breakout's 3 actions (not 2, not a Q-network's argmax)."""
     out = tmp_path / "mn"
-    code, stdout, err = cli(capsys, minatar, "--algo", "ppo", "--game", "breakout",
-                            "--variant", "minatar-small", *TINY, "--steps", "128",
-                            "--chunk", "32", "--eval-every", "0", "--out", out)
+    code, stdout, err = main_exit(capsys, minatar, "--algo", "ppo", "--game", "breakout",
+                                  "--variant", "minatar-small", *TINY, "--steps", "128",
+                                  "--chunk", "32", "--eval-every", "0", "--out", out)
     assert code == 0, err
     assert json.loads(stdout.splitlines()[-1])["finished"]
     saved = json.loads((out / "config.json").read_text())
@@ -131,7 +124,7 @@ def test_a_stopped_ppo_run_resumes_exactly(capsys, tmp_path):
     with pytest.raises(Interrupted):
         run(config, part, stop_after_chunks=2)
     assert Checkpoints(part / "checkpoints").latest() == 40
-    code, _, err = cli(capsys, cartpole, "--resume", part)
+    code, _, err = main_exit(capsys, cartpole, "--resume", part)
     assert code == 0, err
     assert records(full) == records(part)
     for a, b in zip(final_arrays(full), final_arrays(part), strict=True):
@@ -141,9 +134,10 @@ def test_a_stopped_ppo_run_resumes_exactly(capsys, tmp_path):
 @pytest.mark.slow  # ~40 s of compiling the circuit actor, critic and their update alone
 def test_pqc_ppo_runs(capsys, tmp_path):
     out = tmp_path / "pqc"
-    code, stdout, err = cli(capsys, cartpole, "--algo", "ppo", "--variant", "pqc",
-                            "--layers", "1", "--engine", "pairs", *TINY, "--seeds", "1",
-                            "--steps", "64", "--chunk", "32", "--eval-every", "0", "--out", out)
+    code, stdout, err = main_exit(capsys, cartpole, "--algo", "ppo", "--variant", "pqc",
+                                  "--layers", "1", "--engine", "pairs", *TINY, "--seeds", "1",
+                                  "--steps", "64", "--chunk", "32", "--eval-every", "0",
+                                  "--out", out)
     assert code == 0, err
     assert json.loads(stdout.splitlines()[-1])["finished"]
     config = RunConfig.load(out)
@@ -170,7 +164,7 @@ BAD = [
                          ids=[f"{m.__name__.split('.')[-1]}{' '.join(a)}" for m, a, _ in BAD])
 def test_bad_ppo_input_is_one_line(capsys, tmp_path, module, argv, says):
     out = tmp_path / "run"
-    code, _, err = cli(capsys, module, *argv, "--out", out)
+    code, _, err = main_exit(capsys, module, *argv, "--out", out)
     assert code == 2
     assert len(err) == 1 and err[0].startswith("error: ") and says in err[0], err
     assert not out.exists()

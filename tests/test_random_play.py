@@ -1,13 +1,13 @@
 """Random-play baseline: counts, determinism, agreement with the env's own rewards, bad input."""
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
+from experiments import random_play as random_play_cli
 from qrl.analysis.random_play import random_play
 from qrl.envs.atari import make_atari
+
+from conftest import main_exit
 
 
 def test_random_play_scores_are_the_env_rewards_summed_and_reproducible():
@@ -40,17 +40,13 @@ def test_random_play_rejects_bad_counts():
         random_play("breakout", games=0)
 
 
-def test_random_play_cli_bad_game_is_one_line_and_exit_2():
-    out = subprocess.run([sys.executable, "-m", "experiments.random_play", "--game", "nosuch",
-                          "--games", "1"], capture_output=True, text=True)
-    assert out.returncode == 2
-    assert out.stderr.strip().startswith("error: unknown Atari game 'nosuch'")
-    assert len(out.stderr.strip().splitlines()) == 1
+def test_random_play_cli_bad_game_is_one_line_and_exit_2(capsys):
+    code, _, err = main_exit(capsys, random_play_cli, "--game", "nosuch", "--games", "1")
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith("error: unknown Atari game 'nosuch'"), err
 
 
-def test_random_play_cli_bad_sticky_is_one_line_and_exit_2():
-    out = subprocess.run([sys.executable, "-m", "experiments.random_play", "--sticky", "1.5",
-                          "--games", "1"], capture_output=True, text=True)
-    assert out.returncode == 2, out.stderr
-    assert "sticky" in out.stderr and "[0, 1]" in out.stderr
-    assert len(out.stderr.strip().splitlines()) == 1
+def test_random_play_cli_bad_sticky_is_one_line_and_exit_2(capsys):
+    code, _, err = main_exit(capsys, random_play_cli, "--sticky", "1.5", "--games", "1")
+    assert code == 2, err
+    assert len(err) == 1 and "sticky" in err[0] and "[0, 1]" in err[0], err

@@ -40,6 +40,8 @@ from qrl.analysis.study_summary import (
 )
 from qrl.errors import ConfigError
 
+from conftest import main_exit
+
 
 def test_every_arm_has_the_same_budget_and_a_unique_folder():
     assert len({a.name for a in ARMS}) == len(ARMS)
@@ -157,11 +159,12 @@ def test_rewrite_replaces_only_between_markers():
     (["run", "--only", "pong"], "unknown arm 'pong'"),
     (["report", "--root", "no-such-folder"], "no study folder"),
 ])
-def test_cli_bad_input_is_one_line_and_exit_2(argv, message):
-    proc = subprocess.run([sys.executable, "-m", "experiments.study", *argv],
-                          capture_output=True, text=True)
-    assert proc.returncode == 2
-    assert proc.stderr.strip().count("\n") == 0 and message in proc.stderr
+def test_cli_bad_input_is_one_line_and_exit_2(capsys, tmp_path, monkeypatch, argv, message):
+    monkeypatch.chdir(tmp_path)  # where the default --root would be made
+    code, _, err = main_exit(capsys, runner, *argv)
+    assert code == 2
+    assert len(err) == 1 and message in err[0], err
+    assert list(tmp_path.iterdir()) == []
 
 
 # --- the runner treats its root as data (issue 43 item 3) ---------------------------------
@@ -272,13 +275,11 @@ def test_the_wall_is_recorded_when_the_runner_fails_mid_arm(tmp_path, monkeypatc
     (lambda tmp: (tmp / "file").write_text("x") and tmp / "file", "is not a folder"),
     (lambda tmp: Path("/proc/qrl-no-such/x"), "cannot create --root"),
 ])
-def test_a_bad_root_is_one_line_and_exit_2(tmp_path, make, message):
+def test_a_bad_root_is_one_line_and_exit_2(capsys, tmp_path, make, message):
     root = make(tmp_path)
-    proc = subprocess.run([sys.executable, "-m", "experiments.study", "run", "--root",
-                           str(root), "--only", "d5d"], capture_output=True, text=True,
-                          cwd=REPO)
-    assert proc.returncode == 2, proc.stderr
-    assert proc.stderr.strip().count("\n") == 0 and message in proc.stderr
+    code, _, err = main_exit(capsys, runner, "run", "--root", root, "--only", "d5d")
+    assert code == 2, err
+    assert len(err) == 1 and message in err[0], err
 
 
 _DRIVER = """

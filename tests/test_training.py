@@ -8,12 +8,15 @@ import sys
 import numpy as np
 import pytest
 
+from experiments import atari, cartpole, minatar
 from qrl.agents.config import DDQNConfig
 from qrl.models.qnetwork import ModelConfig, resolve_model
 from qrl.train.checkpoint import Checkpoints
 from qrl.train.config import EnvConfig, RunConfig
 from qrl.train.control import Diverged, Interrupted
 from qrl.train.runner import run
+
+from conftest import main_exit
 
 AGENT = DDQNConfig(buffer_size=2_000, train_freq=1, learning_starts=100, target_period=50,
                    epsilon_schedule="linear", epsilon_duration=500, frame_skip=1,
@@ -208,18 +211,22 @@ def cli(*args):
                           timeout=600)
 
 
-@pytest.mark.parametrize("args,needle", [
-    (("experiments.atari", "--variant", "X7Q", "--frames", "100"), "unknown variant"),
-    (("experiments.atari", "--seeds", "0"), "--seeds"),
-    (("experiments.cartpole", "--resume", "no/such/run"), "no run folder"),
-    (("experiments.cartpole", "--variant", "nature"), "CartPole takes"),
-    (("experiments.minatar", "--variant", "D5"), "unknown variant"),
-])
-def test_bad_arguments_give_one_line_and_exit_2(args, needle):
-    result = cli(*args)
-    assert result.returncode == 2
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
+@pytest.mark.parametrize("module,args,needle", [
+    (atari, ("--variant", "X7Q", "--frames", "100"), "unknown variant"),
+    (atari, ("--seeds", "0"), "--seeds"),
+    (cartpole, ("--resume", "no/such/run"), "no run folder"),
+    (cartpole, ("--variant", "nature"), "CartPole takes"),
+    (minatar, ("--variant", "D5"), "unknown variant"),
+], ids=["atari-variant", "atari-seeds", "cartpole-resume", "cartpole-variant",
+        "minatar-variant"])
+def test_bad_arguments_give_one_line_and_exit_2(capsys, tmp_path, monkeypatch, module, args,
+                                                needle):
+    monkeypatch.chdir(tmp_path)  # where a default --out would go
+    code, _, err = main_exit(capsys, module, *args)
+    assert code == 2
+    lines = [line for line in err if line.strip()]
     assert len(lines) == 1 and needle in lines[0]
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_fresh_run_refuses_an_existing_run_folder(tmp_path):
