@@ -10,11 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from experiments import results as results_cli
 from qrl.analysis.results_pages import ROWS, TABLES, markers, rewrite, write_pages
 from qrl.errors import ConfigError
-
-from conftest import main_exit
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs" / "results"
@@ -76,9 +73,11 @@ def test_quick_run_rewrites_the_table_from_a_real_run(tmp_path):
     assert (docs / "cartpole.md").read_text() == after
 
 
-def test_unknown_row_is_one_error_line(capsys, tmp_path):
-    code, _, err = main_exit(capsys, results_cli, "--only", "nope", "--runs", tmp_path)
-    assert code == 2 and len(err) == 1, err
+def test_unknown_row_is_one_error_line(tmp_path):
+    done = subprocess.run([sys.executable, "-m", "experiments.results", "--only", "nope",
+                           "--runs", str(tmp_path)], cwd=ROOT, capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
 
 
 def _outside(text: str, name: str) -> tuple[str, str]:
