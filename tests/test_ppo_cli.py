@@ -92,6 +92,20 @@ def test_a_ppo_run_writes_its_folder(capsys, tmp_path):
     assert sum(r["updates"] for r in train if r["frames"] <= 256) <= 2 * 8  # 8 rounds a seed
 
 
+def test_a_diverging_ppo_run_keeps_no_ruined_checkpoint(tmp_path, capsys):
+    """Adam at 1e4, not annealed: the first PPO round (vector step 48) takes the parameters
+    from norm ~7 to ~4e5 (finite: no NaN stop). The divergence guard judges PPO's
+    parameters as DQN's (`divergence.params_of`): checkpoints 80 and 120 are not saved,
+    that is said, and checkpoint 40 (before any round) stays the newest. (At 1e6 the round
+    gives NaN at once and the NaN stop names checkpoint 40.)"""
+    agent = PPOConfig(num_steps=48, num_minibatches=2, update_epochs=1, lr=1e4,
+                      anneal_lr=False)
+    run(ppo_config(agent=agent, eval_every_frames=0), tmp_path / "r")
+    err = capsys.readouterr().err
+    assert "step 80 was not saved: its parameter norm" in err
+    assert Checkpoints(tmp_path / "r" / "checkpoints").latest() == 40
+
+
 @pytest.mark.slow  # ~20-40 s of compiling the conv actor and critic (CI time)
 def test_a_minatar_ppo_run_trains_a_policy_over_the_games_actions(capsys, tmp_path):
     """`experiments.minatar --algo ppo`: a Breakout run writes a PPO folder whose records
