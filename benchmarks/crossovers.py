@@ -25,6 +25,7 @@ import sys
 from collections.abc import Iterable
 from pathlib import Path
 
+from benchmarks import gpu
 from benchmarks._help import parser
 
 ARCH = "paper"
@@ -60,18 +61,10 @@ def auto_engine(n_qubits: int, actions: int) -> str:
 
 
 def read_rows(path: Path) -> list[dict]:
-    """The rows in a JSON-lines file (a torn last line, from a stopped run, is dropped)."""
-    if not path.is_file():
-        return []
-    rows = []
-    for line in path.read_text().splitlines():
-        try:
-            row = json.loads(line)
-        except ValueError:
-            continue
-        if isinstance(row, dict) and {"qubits", "seeds", "method"} <= set(row):
-            rows.append(row)
-    return rows
+    """The crossover rows of a JSON-lines file (a torn last line, from a stopped run, and
+    lines that are not rows are dropped)."""
+    return [r for r in gpu.read_rows(path)
+            if isinstance(r, dict) and {"qubits", "seeds", "method"} <= set(r)]
 
 
 def _key(row: dict) -> tuple[int, int, str]:
