@@ -115,9 +115,9 @@ HOLD_MINATAR_SEEDS = 5
 
 
 def _hold_cartpole(name: str, label: str, lr: str | None, *flags: str,
-                   size: str = "hybrid") -> tuple[Arm, ...]:
-    """One answers-that-hold CartPole arm as PARTS processes of HOLD_SEEDS / PARTS seeds
-    (`lr` None: no --lr, the protocol's own rates)."""
+                   size: str = "hybrid", seeds: int = HOLD_SEEDS) -> tuple[Arm, ...]:
+    """One answers-that-hold CartPole arm as processes (parts) of HOLD_SEEDS / PARTS seeds,
+    `seeds` in all (`lr` None: no --lr, the protocol's own rates)."""
     per = HOLD_SEEDS // PARTS
     rate = ("--lr", lr) if lr else ()
     return tuple(
@@ -125,7 +125,7 @@ def _hold_cartpole(name: str, label: str, lr: str | None, *flags: str,
             lrs=(lr,) if lr else (), group=name,
             budget=("--seeds", str(per), "--seed", str(base), "--steps", str(HOLD_STEPS),
                     *HOLD_EVAL, *rate, "--no-tensorboard"))
-        for base in range(0, HOLD_SEEDS, per))
+        for base in range(0, seeds, per))
 
 
 HOLD_CARTPOLE_ARMS = (
@@ -154,31 +154,22 @@ HOLD_MINATAR_ARMS = tuple(
     if key in ("reupload", "minatar-small"))
 
 
-POLICY_SEEDS = 25  # per CartPole PPO arm (one part; more parts add seeds 25, 50, ...)
+POLICY_SEEDS = 25  # per CartPole PPO arm: one answers-that-hold part (seeds 0-24)
 PPO = ("--algo", "ppo")
-
-
-def _policy_cartpole(name: str, label: str, lr: str | None, *flags: str,
-                     size: str = "hybrid") -> Arm:
-    """One policies CartPole PPO arm's first part: POLICY_SEEDS seeds from 0, the
-    answers-that-hold budget (200k env steps, an evaluation every 10k)."""
-    rate = ("--lr", lr) if lr else ()
-    return Arm(f"{name}-s0", "cartpole", label, (*PPO, *flags), size=size,
-               lrs=(lr,) if lr else (), group=name,
-               budget=("--seeds", str(POLICY_SEEDS), "--seed", "0", "--steps",
-                       str(HOLD_STEPS), *HOLD_EVAL, *rate, "--no-tensorboard"))
 
 
 # PPO's rates for the hybrid and mlp-small: the best of a 5-seed x 50k-step pilot from
 # 2.5e-4 (PureJaxRL's) up (docs/results/policies.md); pqc takes CleanQRL's PPO config.
 POLICY_CARTPOLE_ARMS = (
-    _policy_cartpole("ppo-pqc", "pqc 4 qubits x 5 layers as a policy (PPO, CleanQRL's PPO "
-                     "config)", None, "--variant", "pqc", "--layers", "5", "--envs", "5",
-                     "--lr", "1e-2", "--lr-output-scale", "0.1"),
-    _policy_cartpole("ppo-reup5-3e-3", "re-uploading hybrid, 5 qubits x 5 layers, as a "
-                     "policy (PPO) at 3e-3", "3e-3", *REUP, "--variant", "D5D"),
-    _policy_cartpole("ppo-mlp-small-1e-2", "classical mlp-small as a policy (PPO) at 1e-2",
-                     "1e-2", "--variant", "mlp-small", size="classical-small"),
+    *_hold_cartpole("ppo-pqc", "pqc 4 qubits x 5 layers as a policy (PPO, CleanQRL's PPO "
+                    "config)", None, *PPO, "--variant", "pqc", "--layers", "5", "--envs", "5",
+                    "--lr", "1e-2", "--lr-output-scale", "0.1", seeds=POLICY_SEEDS),
+    *_hold_cartpole("ppo-reup5-3e-3", "re-uploading hybrid, 5 qubits x 5 layers, as a "
+                    "policy (PPO) at 3e-3", "3e-3", *PPO, *REUP, "--variant", "D5D",
+                    seeds=POLICY_SEEDS),
+    *_hold_cartpole("ppo-mlp-small-1e-2", "classical mlp-small as a policy (PPO) at 1e-2",
+                    "1e-2", *PPO, "--variant", "mlp-small", size="classical-small",
+                    seeds=POLICY_SEEDS),
 )
 POLICY_MINATAR_ARMS = (
     Arm("mn-breakout-ppo-reupload", "minatar", "re-uploading hybrid C5D, 5 x 5, as a policy "
