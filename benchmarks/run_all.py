@@ -1,6 +1,13 @@
 """qrl against TensorFlow Quantum and PennyLane on the same workload, as one table.
 
     python -m benchmarks.run_all --qubits 5 10 15 --batch 32
+    python -m benchmarks.run_all --peers tfq --rounds 5 --out runs/vs-tfq.jsonl
+    python -m benchmarks.run_all --table runs/vs-tfq.jsonl   # the rounds' table again
+
+With --rounds K, qrl and the peers take turns K times (who goes first alternates; qrl is
+compiled afresh each round) and the table gives, per size and peer, the median over rounds
+of the peer's time over qrl's in the same round, with the smallest and largest: one sitting's
+drift shows as the spread instead of hiding in a single ratio.
 
 Creates the peers' virtual environments on first use (benchmarks/peers/.venv-tfq with
 tensorflow-quantum 0.7.6 and tensorflow 2.18; benchmarks/peers/.venv-pl with PennyLane and
@@ -11,11 +18,13 @@ a child process on the same machine, each peer checking its readouts against qrl
 from __future__ import annotations
 
 import json
+import statistics
 import subprocess
 import sys
 from pathlib import Path
 
 from benchmarks._help import parser
+from benchmarks.gpu import read_rows
 from benchmarks.simulator import bench
 from benchmarks.workload import workload
 
@@ -72,6 +81,63 @@ def table(qrl_rows: list[dict], peer_rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _ratio(peer: dict, mine: dict, key: str) -> float:
+    return peer[key] / mine[key]
+
+
+def rounds_table(rows: list[dict]) -> str:
+    """Per qubit count and peer: the median [min, max] over rounds of the peer's forward and
+    gradient time over qrl's in the same round (Markdown)."""
+    qrl = {(r["round"], r["qubits"]): r for r in rows if "method" in r and "round" in r}
+    peers = [r for r in rows if "peer" in r and "error" not in r and "round" in r]
+    lines = ["| qubits | peer | rounds | qrl fwd / grad (ms, median) | peer fwd / grad (ms, "
+             "median) | qrl faster, forward | qrl faster, gradient |",
+             "|---:|---|---:|---|---|---|---|"]
+    for n in sorted({q for _, q in qrl}):
+        for name in sorted({r["peer"] for r in peers if r["qubits"] == n}):
+            pairs = [(r, qrl[r["round"], n]) for r in peers
+                     if r["peer"] == name and r["qubits"] == n and (r["round"], n) in qrl]
+            if not pairs:
+                continue
+            cells = []
+            for key in ("forward_s", "grad_s"):
+                x = sorted(_ratio(p, m, key) for p, m in pairs)
+                cells.append(f"{statistics.median(x):.1f}x [{x[0]:.1f}, {x[-1]:.1f}]")
+            med = {k: [statistics.median(r[k] for r in side) * 1e3
+                       for k in ("forward_s", "grad_s")]
+                   for k, side in (("qrl", [m for _, m in pairs]), ("peer", [p for p, _ in pairs]))}
+            lines.append(f"| {n} | {name} | {len(pairs)} | {med['qrl'][0]:.1f} / "
+                         f"{med['qrl'][1]:.1f} | {med['peer'][0]:.1f} / {med['peer'][1]:.1f} | "
+                         f"{cells[0]} | {cells[1]} |")
+    machines = sorted({r["machine"] for r in qrl.values() if "machine" in r})
+    methods = sorted({r["method"] for r in qrl.values()})
+    return "\n".join(lines) + f"\n\nqrl engine {', '.join(methods)}; " + "; ".join(machines)
+
+
+def _rounds(args, works: list[Path]) -> list[dict]:
+    """K rounds of qrl and each peer, the first to go alternating; rows appended to --out."""
+    rows = []
+    for k in range(args.rounds):
+        sides = ["qrl", *args.peers]
+        for side in sides if k % 2 == 0 else sides[::-1]:
+            if side == "qrl":
+                new = [bench(n, "adjoint", args.batch, 4, args.repeats, "paper")
+                       for n in args.qubits]
+            else:
+                extra = ["--repeats", str(args.repeats)]
+                if side == "pennylane":
+                    extra += ["--devices", "lightning"]
+                new = run_peer(side, works, extra)
+            for row in new:
+                row["round"] = k
+                print(json.dumps(row), flush=True)
+                if args.out is not None:
+                    with args.out.open("a") as f:
+                        f.write(json.dumps(row) + "\n")
+            rows += new
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     p = parser(__doc__)
     p.add_argument("--qubits", type=int, nargs="+", default=[5, 10, 15])
@@ -81,13 +147,35 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--work", type=Path, default=PEERS / "work")
     p.add_argument("--pl-default-qubit", action="store_true",
                    help="also time PennyLane default.qubit (JAX); its jit can take many minutes")
+    p.add_argument("--rounds", type=int, default=1,
+                   help="K > 1: qrl and the peers take turns K times; median ratios [range]")
+    p.add_argument("--out", type=Path, default=None,
+                   help="append the rounds' JSON rows here (with --rounds)")
+    p.add_argument("--table", type=Path, default=None,
+                   help="print the rounds' table of this --out file and stop")
     args = p.parse_args(argv)
+    if args.table is not None:
+        if not args.table.is_file():
+            print(f"error: no file {args.table}; give the --out file of a --rounds run",
+                  file=sys.stderr)
+            sys.exit(2)
+        print(rounds_table(read_rows(args.table)))
+        return
+    if args.rounds < 1:
+        print("error: --rounds takes a positive integer", file=sys.stderr)
+        sys.exit(2)
     args.work.mkdir(parents=True, exist_ok=True)
     works, qrl_rows = [], []
     for n in args.qubits:
         path = args.work / f"{n}q.json"
         path.write_text(json.dumps(workload(n, args.batch)))
         works.append(path)
+    if args.rounds > 1:
+        if args.out is not None:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+        print(rounds_table(_rounds(args, works)))
+        return
+    for n in args.qubits:
         row = bench(n, "adjoint", args.batch, 4, args.repeats, "paper")
         print(json.dumps(row), flush=True)
         qrl_rows.append(row)

@@ -3,12 +3,15 @@
     python -m benchmarks.train_throughput --variants D5Q D10Q D15Q C10Q classical --seeds 1 5
     python -m benchmarks.train_throughput --variants nature D5D --seeds 1 --protocol dopamine \
         --buffer 750000
+    python -m benchmarks.train_throughput --variants D10Q --engines blocks auto --rounds 3
 
 For each (variant, seeds) this builds the real training run (host Atari loop, jitted and
 seed-vmapped act / store / learn), runs a warm-up that compiles everything, then times
 `--steps` agent steps with learning on (one update every 4 steps, batch 32) and prints one
 JSON line: frames/s summed over seeds, per seed, and per CPU core, beside the paper's rate
-(10M frames in 18 h / 40 h / 65 h on 8 cores at 5 / 10 / 15 qubits).
+(10M frames in 18 h / 40 h / 65 h on 8 cores at 5 / 10 / 15 qubits). With several --engines
+(experiments.atari's --engine) and --rounds K, the engines take turns K times per (variant,
+seeds), the first alternating: a side-by-side in one process.
 """
 
 from __future__ import annotations
@@ -86,11 +89,17 @@ def main(argv: list[str] | None = None) -> None:
                    help="replay capacity (frames) per seed; sampling reads per-block counts "
                         "over all of it, so a run's own size (e.g. 750000) times what it pays")
     p.add_argument("--protocol", default="paper", help="experiments.atari's --protocol")
+    p.add_argument("--engines", nargs="+", default=["auto"],
+                   help="experiments.atari's --engine values to time side by side")
+    p.add_argument("--rounds", type=int, default=1, help="turns per engine (with --engines)")
     args = p.parse_args(argv)
     for variant in args.variants:
         for seeds in args.seeds:
-            print(json.dumps(measure(variant, seeds, args.steps, args.warmup, args.buffer,
-                                     args.protocol)), flush=True)
+            for k in range(args.rounds):
+                for engine in args.engines if k % 2 == 0 else args.engines[::-1]:
+                    row = measure(variant, seeds, args.steps, args.warmup, args.buffer,
+                                  args.protocol, ("--engine", engine))
+                    print(json.dumps({**row, "engine": engine, "round": k}), flush=True)
 
 
 if __name__ == "__main__":

@@ -33,8 +33,8 @@ def test_help_shows_defaults_and_runs_nothing(name):
 
 def test_crossover_table_marks_the_fastest_engine_and_reads_a_torn_file(tmp_path):
     """By hand: at 10 qubits pairs has the fastest forward (2 ms against 3) and blocks the
-    fastest gradient (5 ms against 9); auto's pick there is registry.choose's (blocks
-    from 8 qubits). A torn last line (a stopped run) and a skipped row are passed over."""
+    fastest gradient (5 ms against 9); auto's pick there is registry.choose's (host to 13
+    qubits). A torn last line (a stopped run) and a skipped row are passed over."""
     from benchmarks.crossovers import read_rows, table
 
     rows = [{"qubits": 10, "seeds": 5, "batch": 32, "method": "pairs", "forward_s": 0.002,
@@ -47,5 +47,26 @@ def test_crossover_table_marks_the_fastest_engine_and_reads_a_torn_file(tmp_path
     path.write_text("".join(json.dumps(r) + "\n" for r in rows) + '{"qubits": 12, "se')
     text = table(read_rows(path))
     line = next(x for x in text.splitlines() if x.startswith("| 5 x 32 | 10 |"))
-    assert line == "| 5 x 32 | 10 | 3.00 / **5.00** | **2.00** / 9.00 | pairs / blocks | blocks |"
+    assert line == "| 5 x 32 | 10 | 3.00 / **5.00** | **2.00** / 9.00 | pairs / blocks | host |"
     assert "| 11 |" not in text and text.endswith("box")
+
+
+def test_rounds_table_gives_the_median_ratio_of_the_same_rounds_and_its_range(tmp_path):
+    """By hand, three rounds at 10 qubits: TFQ's gradient over qrl's in the same round is
+    40/4 = 10, 33/3 = 11 and 60/5 = 12 (median 11, range [10, 12]); pairing rounds wrongly
+    (qrl's round 0 with TFQ's round 2: 15) or the ratio of the medians (40/4 = 10) would
+    differ. A round without its qrl row (round 3) is passed over; so is a peer's error row."""
+    from benchmarks.run_all import rounds_table
+
+    qrl = [(0, 1.0, 4.0), (1, 1.0, 3.0), (2, 2.0, 5.0)]
+    tfq = [(0, 8.0, 40.0), (1, 10.0, 33.0), (2, 30.0, 60.0), (3, 1.0, 1.0)]
+    rows = ([{"round": k, "qubits": 10, "method": "default", "forward_s": f / 1e3,
+              "grad_s": g / 1e3, "machine": "box"} for k, f, g in qrl]
+            + [{"round": k, "qubits": 10, "peer": "tfq-adjoint", "forward_s": f / 1e3,
+                "grad_s": g / 1e3} for k, f, g in tfq]
+            + [{"round": 0, "peer": "tfq-adjoint", "error": "boom"}])
+    text = rounds_table(rows)
+    line = next(x for x in text.splitlines() if x.startswith("| 10 |"))
+    assert line == ("| 10 | tfq-adjoint | 3 | 1.0 / 4.0 | 10.0 / 40.0 | 10.0x [8.0, 15.0] | "
+                    "11.0x [10.0, 12.0] |")
+    assert text.endswith("qrl engine default; box")

@@ -48,6 +48,7 @@ def assert_agree(grads, rtol):
     pytest.param("released", 5, 4, marks=pytest.mark.slow),
     pytest.param("paper", 5, 6, marks=pytest.mark.slow),
     pytest.param("paper", 6, 4, marks=pytest.mark.slow),
+    pytest.param("paper", 10, 4, marks=pytest.mark.slow),  # auto's adjoint: host to 13 qubits
 ])
 def test_paper_circuits_complex64(arch, n, actions):
     circuit = build_circuit(arch, n, actions)

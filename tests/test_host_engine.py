@@ -14,7 +14,9 @@ from qrl.quantum.engines.readouts import batched_readouts
 from conftest import cirq_reference
 
 CASES = [("paper", 4, 4, "Q"), ("paper", 5, 2, "D"), ("released", 5, 4, "Q"),
-         ("released", 6, 4, "D"), ("paper", 7, 4, "Q")]
+         ("released", 6, 4, "D"), ("paper", 7, 4, "Q"), ("paper", 10, 4, "Q"),
+         pytest.param("released", 13, 6, "Q", marks=pytest.mark.slow)]
+# auto runs host on the CPU up to registry.HOST_UP_TO_QUBITS: the largest case is that size
 
 
 def values(circuit, lead, seed):
@@ -35,7 +37,7 @@ def test_readouts_match_cirq(arch, n, actions, output):
 
 
 @pytest.mark.parametrize("arch,n,actions,output", [  # the released cases: CI time
-    CASES[1], *(pytest.param(*c, marks=pytest.mark.slow) for c in CASES[2:4])])
+    CASES[1], *(pytest.param(*c, marks=pytest.mark.slow) for c in CASES[2:4]), CASES[5]])
 def test_gradients_match_backprop_under_vmap(arch, n, actions, output):
     """Two seeds vmapped (the training loops' layout): the host adjoint's gradient of a
     weighted sum of readouts equals jax.grad through the pairs engine, per seed."""
@@ -56,6 +58,13 @@ def test_gradients_match_backprop_under_vmap(arch, n, actions, output):
     assert float(jnp.abs(ref[1]).max()) > 1e-2  # the check is not vacuous
 
 
+def test_the_cirq_cases_reach_the_largest_size_auto_runs_host_for():
+    from qrl.quantum.engines.registry import HOST_UP_TO_QUBITS
+
+    sizes = [c.values[1] if hasattr(c, "values") else c[1] for c in CASES]
+    assert max(sizes) == HOST_UP_TO_QUBITS
+
+
 def test_host_refuses_other_diffs():
     circuit = build_circuit("paper", 4, 4, "Q")
     with pytest.raises(ConfigError, match="does not compute diff 'backprop'"):
@@ -63,9 +72,10 @@ def test_host_refuses_other_diffs():
 
 
 @pytest.mark.slow  # the float64 handlers compile on first use (minutes on 2 cores)
-def test_complex128_matches_cirq_and_backprop():
+@pytest.mark.parametrize("n", [5, 10])
+def test_complex128_matches_cirq_and_backprop(n):
     with jax.enable_x64(True):
-        circuit = build_circuit("released", 5, 4, "D")
+        circuit = build_circuit("released", n, 4, "D")
         rng = np.random.default_rng(5)
         inputs = jnp.asarray(rng.uniform(-np.pi, np.pi, (2, circuit.n_inputs)))
         weights = jnp.asarray(rng.uniform(0, 2 * np.pi, circuit.n_weights))

@@ -8,6 +8,7 @@ from jax.extend import core as jcore
 
 from qrl.quantum import build_circuit, compile_circuit
 from qrl.quantum.engines.readouts import batched_readouts
+from qrl.quantum.engines.registry import check
 
 CONTRACTIONS = ("dot_general", "conv_general_dilated")
 HIGHEST = jax.lax.Precision.HIGHEST
@@ -58,6 +59,8 @@ def engines(circuit, diff):
         return [("default", compile_circuit(circuit, diff))]
     out = [(m, batched_readouts(circuit, diff, jnp.complex64, True, m, 4))
            for m in ("pairs", "blocks")]
+    if check("auto", circuit, jax.default_backend(), diff) == "host":
+        return out  # numba's own float32 loops: no XLA contraction to set a precision on
     return out + [("default", compile_circuit(circuit, diff))]
 
 

@@ -73,7 +73,11 @@ ENGINE_NAMES = ("auto", *(name for name, spec in ENGINES.items() if not spec.sho
 """The names a user types (--engine): the exact engines; an N-shot one is chosen by
 --shots, not typed."""
 
-HOST_UP_TO_QUBITS = 5
+HOST_UP_TO_QUBITS = 13
+"""The CPU adjoint's crossover (benchmarks/README.md, "Crossovers": every engine at 4-16
+qubits on 1, 5 and 25 vmapped seeds' minibatches, one sitting): host had the fastest
+gradient at every size to 13 qubits but one (11 qubits on one seed: blocks by 16%), blocks
+on one seed from 14."""
 
 
 def choose(circuit: Circuit, backend: str, diff: str, shots: bool = False,
@@ -88,7 +92,7 @@ def choose(circuit: Circuit, backend: str, diff: str, shots: bool = False,
         return "pairs"
     if ("host" not in skip and backend == "cpu" and diff == "adjoint"
             and n <= HOST_UP_TO_QUBITS):
-        return "host"  # measured at 5 qubits; above unmeasured: the rows below keep theirs
+        return "host"  # the CPU adjoint to 13 qubits: fastest measured (HOST_UP_TO_QUBITS)
     if n < HEISENBERG_BELOW_QUBITS and suffix_start(circuit):
         return "heisenberg"  # kept on GPU/TPU too: unmeasured there
     if n >= BLOCKS_FROM_QUBITS:

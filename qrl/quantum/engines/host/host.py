@@ -1,4 +1,5 @@
-"""The "host" engine: small circuits simulated by compiled CPU loops (host_kernels.py).
+"""The "host" engine: circuits simulated by compiled CPU loops (host_kernels.py); auto's
+CPU adjoint up to 13 qubits (registry.HOST_UP_TO_QUBITS).
 
 XLA's CPU code for a few-qubit circuit is a long tail of tiny kernels (issue 15). Here JAX
 only gathers the gates' angles (per sample for layers that read inputs, once per problem for
