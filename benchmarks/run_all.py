@@ -81,10 +81,6 @@ def table(qrl_rows: list[dict], peer_rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _ratio(peer: dict, mine: dict, key: str) -> float:
-    return peer[key] / mine[key]
-
-
 def rounds_table(rows: list[dict]) -> str:
     """Per qubit count and peer: the median [min, max] over rounds of the peer's forward and
     gradient time over qrl's in the same round (Markdown)."""
@@ -99,19 +95,26 @@ def rounds_table(rows: list[dict]) -> str:
                      if r["peer"] == name and r["qubits"] == n and (r["round"], n) in qrl]
             if not pairs:
                 continue
-            cells = []
-            for key in ("forward_s", "grad_s"):
-                x = sorted(_ratio(p, m, key) for p, m in pairs)
-                cells.append(f"{statistics.median(x):.1f}x [{x[0]:.1f}, {x[-1]:.1f}]")
-            med = {k: [statistics.median(r[k] for r in side) * 1e3
-                       for k in ("forward_s", "grad_s")]
-                   for k, side in (("qrl", [m for _, m in pairs]), ("peer", [p for p, _ in pairs]))}
-            lines.append(f"| {n} | {name} | {len(pairs)} | {med['qrl'][0]:.1f} / "
-                         f"{med['qrl'][1]:.1f} | {med['peer'][0]:.1f} / {med['peer'][1]:.1f} | "
-                         f"{cells[0]} | {cells[1]} |")
+            keys = ("forward_s", "grad_s")
+            ratios = [sorted(p[key] / m[key] for p, m in pairs) for key in keys]
+            mine = [statistics.median(m[key] for _, m in pairs) * 1e3 for key in keys]
+            theirs = [statistics.median(p[key] for p, _ in pairs) * 1e3 for key in keys]
+            lines.append(f"| {n} | {name} | {len(pairs)} | {mine[0]:.1f} / {mine[1]:.1f} | "
+                         f"{theirs[0]:.1f} / {theirs[1]:.1f} | " + " | ".join(
+                             f"{statistics.median(x):.1f}x [{x[0]:.1f}, {x[-1]:.1f}]"
+                             for x in ratios) + " |")
     machines = sorted({r["machine"] for r in qrl.values() if "machine" in r})
     methods = sorted({r["method"] for r in qrl.values()})
     return "\n".join(lines) + f"\n\nqrl engine {', '.join(methods)}; " + "; ".join(machines)
+
+
+def _peer_flags(name: str, repeats: int, args) -> list[str]:
+    """A peer script's flags: its repeats, and PennyLane's lightning device alone unless
+    --pl-default-qubit."""
+    flags = ["--repeats", str(repeats)]
+    if name == "pennylane" and not args.pl_default_qubit:
+        flags += ["--devices", "lightning"]
+    return flags
 
 
 def _rounds(args, works: list[Path]) -> list[dict]:
@@ -124,10 +127,7 @@ def _rounds(args, works: list[Path]) -> list[dict]:
                 new = [bench(n, "adjoint", args.batch, 4, args.repeats, "paper")
                        for n in args.qubits]
             else:
-                extra = ["--repeats", str(args.repeats)]
-                if side == "pennylane":
-                    extra += ["--devices", "lightning"]
-                new = run_peer(side, works, extra)
+                new = run_peer(side, works, _peer_flags(side, args.repeats, args))
             for row in new:
                 row["round"] = k
                 print(json.dumps(row), flush=True)
@@ -181,10 +181,7 @@ def main(argv: list[str] | None = None) -> None:
         qrl_rows.append(row)
     peer_rows = []
     for name in args.peers:
-        extra = ["--repeats", str(max(2, args.repeats // 2))]
-        if name == "pennylane" and not args.pl_default_qubit:
-            extra += ["--devices", "lightning"]
-        for row in run_peer(name, works, extra):
+        for row in run_peer(name, works, _peer_flags(name, max(2, args.repeats // 2), args)):
             print(json.dumps(row), flush=True)
             peer_rows.append(row)
     print(table(qrl_rows, peer_rows))

@@ -51,7 +51,7 @@ def test_crossover_table_marks_the_fastest_engine_and_reads_a_torn_file(tmp_path
     assert "| 11 |" not in text and text.endswith("box")
 
 
-def test_rounds_table_gives_the_median_ratio_of_the_same_rounds_and_its_range(tmp_path):
+def test_rounds_table_gives_the_median_ratio_of_the_same_rounds_and_its_range():
     """By hand, three rounds at 10 qubits: TFQ's gradient over qrl's in the same round is
     40/4 = 10, 33/3 = 11 and 60/5 = 12 (median 11, range [10, 12]); pairing rounds wrongly
     (qrl's round 0 with TFQ's round 2: 15) or the ratio of the medians (40/4 = 10) would

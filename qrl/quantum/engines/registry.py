@@ -76,8 +76,8 @@ ENGINE_NAMES = ("auto", *(name for name, spec in ENGINES.items() if not spec.sho
 HOST_UP_TO_QUBITS = 13
 """The CPU adjoint's crossover (benchmarks/README.md, "Crossovers": every engine at 4-16
 qubits on 1, 5 and 25 vmapped seeds' minibatches, one sitting): host had the fastest
-gradient at every size to 13 qubits but one (11 qubits on one seed: blocks by 16%), blocks
-on one seed from 14."""
+gradient at every size to 13 qubits on 5 and 25 seeds, and on one seed to 10 (at 11 and 13
+a tie with blocks within the sitting's noise); blocks on one seed from 14."""
 
 
 def choose(circuit: Circuit, backend: str, diff: str, shots: bool = False,
