@@ -95,14 +95,16 @@ def bench_seeds(n_qubits: int, seeds: int, batch: int, actions: int, repeats: in
 
 
 def measure(qubits: Iterable[int], seed_counts: Iterable[int], out: Path, batch: int,
-            actions: int, repeats: int, give_up_s: float, unitary_qubits: int) -> None:
-    """Append a row per (qubits, seeds, engine) not yet in `out`."""
+            actions: int, repeats: int, give_up_s: float, unitary_qubits: int,
+            only: Iterable[str] | None = None) -> None:
+    """Append a row per (qubits, seeds, engine) not yet in `out` (engines in `only` where
+    given)."""
     done = {_key(r): r for r in read_rows(out)}
     for seeds in seed_counts:
         slow: set[str] = {m for (_, s, m), r in done.items()
                           if s == seeds and r.get("grad_s", 0) > give_up_s}
         for i, n in enumerate(sorted(qubits)):
-            names = engines_for(n, unitary_qubits)
+            names = [m for m in engines_for(n, unitary_qubits) if only is None or m in only]
             order = names if i % 2 == 0 else names[::-1]  # alternate who goes first
             for method in order:
                 if (n, seeds, method) in done:
@@ -167,6 +169,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="an engine whose gradient took longer is not run at larger sizes")
     p.add_argument("--unitary-qubits", type=int, default=11,
                    help="heisenberg's largest size (its unitary is 4^n x 8 bytes)")
+    p.add_argument("--engines", nargs="+", default=None,
+                   help="measure only these engines (default: every exact adjoint engine)")
     p.add_argument("--out", type=Path, default=Path("runs/crossovers.jsonl"))
     p.add_argument("--table", type=Path, default=None,
                    help="print the Markdown table of this JSON-lines file and stop")
@@ -181,9 +185,17 @@ def main(argv: list[str] | None = None) -> int:
     if min(*args.qubits, *args.seeds, args.batch) < 1:
         print("error: --qubits, --seeds and --batch take positive integers", file=sys.stderr)
         return 2
+    if args.engines is not None:
+        from qrl.quantum.engines.registry import ENGINE_NAMES
+
+        unknown = sorted(set(args.engines) - set(ENGINE_NAMES))
+        if unknown:
+            print(f"error: unknown engine {', '.join(unknown)}; choose from "
+                  f"{', '.join(ENGINE_NAMES)}", file=sys.stderr)
+            return 2
     args.out.parent.mkdir(parents=True, exist_ok=True)
     measure(args.qubits, args.seeds, args.out, args.batch, args.actions, args.repeats,
-            args.give_up_s, args.unitary_qubits)
+            args.give_up_s, args.unitary_qubits, args.engines)
     print(table(read_rows(args.out), args.actions))
     return 0
 

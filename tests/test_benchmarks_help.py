@@ -33,7 +33,7 @@ def test_help_shows_defaults_and_runs_nothing(name):
 
 def test_crossover_table_marks_the_fastest_engine_and_reads_a_torn_file(tmp_path):
     """By hand: at 10 qubits pairs has the fastest forward (2 ms against 3) and blocks the
-    fastest gradient (5 ms against 9); auto's pick there is registry.choose's (host to 13
+    fastest gradient (5 ms against 9); auto's pick there is registry.choose's (host to 14
     qubits). A torn last line (a stopped run) and a skipped row are passed over."""
     from benchmarks.crossovers import read_rows, table
 
@@ -49,6 +49,27 @@ def test_crossover_table_marks_the_fastest_engine_and_reads_a_torn_file(tmp_path
     line = next(x for x in text.splitlines() if x.startswith("| 5 x 32 | 10 |"))
     assert line == "| 5 x 32 | 10 | 3.00 / **5.00** | **2.00** / 9.00 | pairs / blocks | host |"
     assert "| 11 |" not in text and text.endswith("box")
+
+
+def test_crossovers_measure_only_the_engines_asked_for(tmp_path, monkeypatch, capsys):
+    """--engines host blocks: rows for those two only, in alternating order per size
+    (host first at the first size as engines_for lists it); an unknown name is refused
+    with exit status 2 before anything is measured."""
+    import benchmarks.crossovers as cx
+
+    def fake(n, seeds, batch, actions, repeats, method):
+        return {"qubits": n, "seeds": seeds, "batch": batch, "method": method,
+                "forward_s": 0.001, "grad_s": 0.002}
+
+    monkeypatch.setattr(cx, "bench_seeds", fake)
+    out = tmp_path / "x.jsonl"
+    cx.measure([10, 11], [1], out, 32, 4, 1, 20.0, 8, ["host", "blocks"])
+    got = [(r["qubits"], r["method"]) for r in cx.read_rows(out)]
+    first = [m for m in cx.engines_for(10, 8) if m in ("host", "blocks")]
+    assert got == [(10, first[0]), (10, first[1]), (11, first[1]), (11, first[0])]
+    assert cx.main(["--engines", "host", "turbo", "--out", str(tmp_path / "y.jsonl")]) == 2
+    assert "unknown engine turbo" in capsys.readouterr().err
+    assert not (tmp_path / "y.jsonl").exists()
 
 
 def test_rounds_table_gives_the_median_ratio_of_the_same_rounds_and_its_range():

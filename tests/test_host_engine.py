@@ -15,7 +15,7 @@ from conftest import cirq_reference
 
 CASES = [("paper", 4, 4, "Q"), ("paper", 5, 2, "D"), ("released", 5, 4, "Q"),
          ("released", 6, 4, "D"), ("paper", 7, 4, "Q"), ("paper", 10, 4, "Q"),
-         pytest.param("released", 13, 6, "Q", marks=pytest.mark.slow)]
+         pytest.param("released", 14, 6, "Q", marks=pytest.mark.slow)]
 # auto runs host on the CPU up to registry.HOST_UP_TO_QUBITS: the largest case is that size
 
 
@@ -172,55 +172,22 @@ def test_handler_cache_is_dropped_when_the_kernels_change(tmp_path):
 
 def test_kernel_arithmetic_is_plain_ieee():
     """The op loops round like numpy's float32 evaluation of the same expressions, bit
-    for bit: no fused multiply-adds. (With FMA contraction on, numba's in-process compile
-    and its cached code rounded differently, so a run's numbers depended on a warm cache;
-    plain IEEE arithmetic leaves the compiler nothing to choose.)"""
+    for bit: no fused multiply-adds; a matrix shared by the samples (one loop per run of
+    rows: runs of one and of two rows here) rounds as the same matrix given per sample.
+    (With FMA contraction on, numba's in-process compile and its cached code rounded
+    differently, so a run's numbers depended on a warm cache; plain IEEE arithmetic leaves
+    the compiler nothing to choose.)"""
     from qrl.quantum.engines.host import host_kernels as hk
 
     rng = np.random.default_rng(3)
     n, n_s = 3, 16
     f32 = lambda *shape: rng.normal(size=shape).astype(np.float32)  # noqa: E731
     psi, lam, m2, m4 = f32(2, 2**n, n_s), f32(2, 2**n, n_s), f32(2, 2, 2, n_s), f32(2, 4, 4, n_s)
-    q, (qa, qb) = 1, (0, 2)
+    for q, (qa, qb) in ((1, (0, 2)), (0, (0, 1)), (2, (2, 1))):
+        _check_op_arithmetic(hk, psi, m2, m4, n, n_s, q, qa, qb, f32)
 
-    def cmul(er, ei, xr, xi, conj):  # (re, im) of e x, or of conj(e) x
-        return (er * xr + ei * xi, er * xi - ei * xr) if conj else (er * xr - ei * xi,
-                                                                     er * xi + ei * xr)
-
-    for dag in (False, True):
-        got = psi.copy()
-        hk._u2(got, n, q, m2, dag, np.empty((2, 4, n_s), np.float32))
-        want = psi.copy()
-        s = 1 << (n - 1 - q)
-        for h in range(0, 2**n, 2 * s):
-            for j in range(h, h + s):
-                x, y = psi[:, j], psi[:, j + s]
-                for r, row in ((0, j), (1, j + s)):
-                    (e0r, e0i), (e1r, e1i) = ((m2[:, 0, r], m2[:, 1, r]) if dag
-                                              else (m2[:, r, 0], m2[:, r, 1]))
-                    if dag:
-                        want[0, row] = e0r * x[0] + e0i * x[1] + e1r * y[0] + e1i * y[1]
-                        want[1, row] = e0r * x[1] - e0i * x[0] + e1r * y[1] - e1i * y[0]
-                    else:
-                        want[0, row] = e0r * x[0] - e0i * x[1] + e1r * y[0] - e1i * y[1]
-                        want[1, row] = e0r * x[1] + e0i * x[0] + e1r * y[1] + e1i * y[0]
-        np.testing.assert_array_equal(got, want)
-
-        got = psi.copy()
-        hk._u4(got, n, qa, qb, m4, dag, np.empty((2, 4, n_s), np.float32))
-        want = psi.copy()
-        sa, sb = 1 << (n - 1 - qa), 1 << (n - 1 - qb)
-        for i in range(2**n):
-            if i & sa or i & sb:
-                continue
-            rows = (i, i | sb, i | sa, i | sa | sb)
-            for r, row in enumerate(rows):
-                terms = [cmul(*(m4[:, c, r] if dag else m4[:, r, c]), *psi[:, rows[c]], dag)
-                         for c in range(4)]
-                want[0, row] = ((terms[0][0] + terms[1][0]) + terms[2][0]) + terms[3][0]
-                want[1, row] = ((terms[0][1] + terms[1][1]) + terms[2][1]) + terms[3][1]
-        np.testing.assert_array_equal(got, want, err_msg=f"u4 dag={dag}")
-
+    qa, qb = 0, 2
+    sa, sb = 1 << (n - 1 - qa), 1 << (n - 1 - qb)
     g = np.zeros((2, 4, 4, n_s), np.float32)
     hk._u4_cotangent(lam, psi, n, qa, qb, g)
     want = np.zeros_like(g)
@@ -235,6 +202,59 @@ def test_kernel_arithmetic_is_plain_ieee():
                 want[0, r, c] += a * p[0] + b * p[1]
                 want[1, r, c] += a * p[1] - b * p[0]
     np.testing.assert_array_equal(g, want)
+
+
+def _check_op_arithmetic(hk, psi, m2, m4, n, n_s, q, qa, qb, f32):
+    """_u2, _u2_shared, _u4, _u4_shared against numpy's float32 arithmetic (both ways)."""
+    def cmul(er, ei, xr, xi, conj):  # (re, im) of e x, or of conj(e) x
+        return (er * xr + ei * xi, er * xi - ei * xr) if conj else (er * xr - ei * xi,
+                                                                     er * xi + ei * xr)
+
+    # a matrix shared by the samples: the same numbers per sample for the reference
+    m2s, m4s = f32(2, 2, 2), f32(2, 4, 4)
+    m2h = np.ascontiguousarray(np.broadcast_to(m2s[..., None], m2.shape))
+    m4h = np.ascontiguousarray(np.broadcast_to(m4s[..., None], m4.shape))
+    for dag in (False, True):
+        s = 1 << (n - 1 - q)
+        for mat in (m2, m2h):
+            got = psi.copy()
+            if mat is m2:
+                hk._u2(got, n, q, m2, dag, np.empty((2, 4, n_s), np.float32))
+            else:
+                hk._u2_shared(got, n, q, m2s, dag)
+            want = psi.copy()
+            for h in range(0, 2**n, 2 * s):
+                for j in range(h, h + s):
+                    x, y = psi[:, j], psi[:, j + s]
+                    for r, row in ((0, j), (1, j + s)):
+                        (e0r, e0i), (e1r, e1i) = ((mat[:, 0, r], mat[:, 1, r]) if dag
+                                                  else (mat[:, r, 0], mat[:, r, 1]))
+                        if dag:
+                            want[0, row] = e0r * x[0] + e0i * x[1] + e1r * y[0] + e1i * y[1]
+                            want[1, row] = e0r * x[1] - e0i * x[0] + e1r * y[1] - e1i * y[0]
+                        else:
+                            want[0, row] = e0r * x[0] - e0i * x[1] + e1r * y[0] - e1i * y[1]
+                            want[1, row] = e0r * x[1] + e0i * x[0] + e1r * y[1] + e1i * y[0]
+            np.testing.assert_array_equal(got, want, err_msg=f"u2 dag={dag}")
+
+        sa, sb = 1 << (n - 1 - qa), 1 << (n - 1 - qb)
+        for mat in (m4, m4h):
+            got = psi.copy()
+            if mat is m4:
+                hk._u4(got, n, qa, qb, m4, dag, np.empty((2, 4, n_s), np.float32))
+            else:
+                hk._u4_shared(got, n, qa, qb, m4s, dag)
+            want = psi.copy()
+            for i in range(2**n):
+                if i & sa or i & sb:
+                    continue
+                rows = (i, i | sb, i | sa, i | sa | sb)
+                for r, row in enumerate(rows):
+                    terms = [cmul(*(mat[:, c, r] if dag else mat[:, r, c]), *psi[:, rows[c]],
+                                  dag) for c in range(4)]
+                    want[0, row] = ((terms[0][0] + terms[1][0]) + terms[2][0]) + terms[3][0]
+                    want[1, row] = ((terms[0][1] + terms[1][1]) + terms[2][1]) + terms[3][1]
+            np.testing.assert_array_equal(got, want, err_msg=f"u4 dag={dag}")
 
 
 @pytest.mark.parametrize("which", ["paper", "power"])

@@ -73,11 +73,11 @@ ENGINE_NAMES = ("auto", *(name for name, spec in ENGINES.items() if not spec.sho
 """The names a user types (--engine): the exact engines; an N-shot one is chosen by
 --shots, not typed."""
 
-HOST_UP_TO_QUBITS = 13
-"""The CPU adjoint's crossover (benchmarks/README.md, "Crossovers": every engine at 4-16
-qubits on 1, 5 and 25 vmapped seeds' minibatches, one sitting): host had the fastest
-gradient at every size to 13 qubits on 5 and 25 seeds, and on one seed to 10 (at 11 and 13
-a tie with blocks within the sitting's noise); blocks on one seed from 14."""
+HOST_UP_TO_QUBITS = 14
+"""The CPU adjoint's crossover (benchmarks/README.md, "Crossovers"): with its shared-op
+kernels host has the fastest gradient at every size to 14 qubits on 1 and 5 vmapped seeds'
+minibatches (14 qubits: 506-560 against 554-752 ms on one seed in two passes, 3.4 against
+3.9 s on five), blocks from 15 (on one seed 1.1-1.7 against 2.6 s)."""
 
 
 def choose(circuit: Circuit, backend: str, diff: str, shots: bool = False,
@@ -92,7 +92,7 @@ def choose(circuit: Circuit, backend: str, diff: str, shots: bool = False,
         return "pairs"
     if ("host" not in skip and backend == "cpu" and diff == "adjoint"
             and n <= HOST_UP_TO_QUBITS):
-        return "host"  # the CPU adjoint to 13 qubits: fastest measured (HOST_UP_TO_QUBITS)
+        return "host"  # the CPU adjoint to 14 qubits: fastest measured (HOST_UP_TO_QUBITS)
     if n < HEISENBERG_BELOW_QUBITS and suffix_start(circuit):
         return "heisenberg"  # kept on GPU/TPU too: unmeasured there
     if n >= BLOCKS_FROM_QUBITS:

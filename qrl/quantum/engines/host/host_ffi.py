@@ -13,9 +13,10 @@ compile, `check_ffi` registers a probe that reports what XLA hands it and raises
 ConfigError naming the versions on a mismatch.
 
 Operands come vmapped with every leading axis broadcast (`vmap_method="broadcast_all"`):
-the handler folds those axes into the samples axis (one long row per amplitude, as the
-loops want) and unfolds the results. The plan's static arrays travel as operands, so one
-handler serves every circuit; one handler per real dtype (float32, float64).
+the handler runs the problems (the flattened leading axes) one after another, each on its
+own samples, with its shared ops' matrices built once (host_kernels' long loops), and
+writes each problem's results in place. The plan's static arrays travel as operands, so
+one handler serves every circuit; one handler per real dtype (float32, float64).
 
 Forward target, args: ints [7 + 4 n_ops + P 2^n + 2 N2 K + N2 + 5 N4 K4 + N4] (n, n_ops,
 P, N2, K, N4, K4, program, perms, the 2x2 ops' members, Paulis and shared-op flags, the
@@ -348,24 +349,6 @@ def _lead(dims, core):
 
 
 @_jit
-def _fold(x, n_lead, inner, n_b):
-    """[L, inner, B] flat -> [inner, L x B]: the problems' samples side by side."""
-    out = np.empty((inner, n_lead * n_b), x.dtype)
-    v = x.reshape(n_lead, inner, n_b)
-    for ell in range(n_lead):
-        out[:, ell * n_b:(ell + 1) * n_b] = v[ell]
-    return out
-
-
-@_jit
-def _unfold(y, n_lead, inner, n_b, out):
-    """Inverse of _fold into flat `out` [L, inner, B]."""
-    v = out.reshape(n_lead, inner, n_b)
-    for ell in range(n_lead):
-        v[ell] = y[:, ell * n_b:(ell + 1) * n_b]
-
-
-@_jit
 def _plan(frame, like):
     """The static plan from the first two arguments (their first vmapped copy)."""
     ints, _ = _buffer(frame, False, 0, np.empty(0, np.int32))
@@ -406,8 +389,8 @@ def _plan(frame, like):
             inverses[t, perms[t, i]] = i
     per, sh = _op_split(shared)
     per4, sh4 = _op_split(shared4)
-    u2 = (members, paulis, per, sh, ga, gb)
-    u4 = (members4, per4, sh4, cols, vals, ga4, gb4)
+    u2 = (members, paulis, per, sh, ga, gb, shared)
+    u4 = (members4, per4, sh4, cols, vals, ga4, gb4, shared4)
     return n, program, perms, inverses, u2, u4, signs
 
 
@@ -420,23 +403,26 @@ def _lead_count(frame, i):
 
 @_jit
 def _inputs(frame, like):
-    """The per-sample trig [4, As, N] with the vmapped axes folded (N = L x B), and the
-    problems' trig [4, As + Ah, L]: the shared rows (As, As + Ah] from the shared trig
-    [..., 4, Ah], the per-sample rows left zero (the shared ops do not read them)."""
+    """The per-sample trig [L, 4, As, B] and the shared trig [L, 4, Ah] (L the vmapped
+    problems, their leading axes flattened)."""
     trig, dt = _buffer(frame, False, 2, like)
     n_b = dt[dt.shape[0] - 1]
     n_lead = _lead(dt, 3)
     a_s = dt[dt.shape[0] - 2]
-    trig = _fold(trig, n_lead, 4 * a_s, n_b).reshape(4, a_s, n_lead * n_b)
     th, dh = _buffer(frame, False, 3, like)
     a_h = dh[dh.shape[0] - 1]
-    th = th.reshape(n_lead, 4, a_h)
-    trig_l = np.zeros((4, a_s + a_h, n_lead), like.dtype)
+    return trig.reshape(n_lead, 4, a_s, n_b), th.reshape(n_lead, 4, a_h), n_lead, n_b
+
+
+@_jit
+def _problem_trig(th, a_s):
+    """One problem's trig for its shared ops [4, As + Ah, 1]: the shared rows from th
+    [4, Ah], the per-sample rows left zero (the shared ops do not read them)."""
+    out = np.zeros((4, a_s + th.shape[1], 1), th.dtype)
     for i in range(4):
-        for r in range(a_h):
-            for ell in range(n_lead):
-                trig_l[i, a_s + r, ell] = th[ell, i, r]
-    return trig, trig_l, n_lead, n_b
+        for r in range(th.shape[1]):
+            out[i, a_s + r, 0] = th[i, r]
+    return out
 
 
 @_jit
@@ -460,17 +446,6 @@ def _op_split(shared):
 
 
 @_jit
-def _broadcast(h, t2, sh, n_lead, n_b):
-    """t2[t, ..., problem's samples] = h[t, ..., problem] for the shared ops t in sh."""
-    for t in sh:
-        for i in range(h.shape[1]):
-            for ell in range(n_lead):
-                v = h[t, i, ell]
-                for b in range(ell * n_b, (ell + 1) * n_b):
-                    t2[t, i, b] = v
-
-
-@_jit
 def _problem_sums(g, sh, n_lead, n_b):
     """h[t, ..., problem] = the sum over the problem's samples of g[t, ...] (t in sh)."""
     h = np.zeros((g.shape[0], g.shape[1], n_lead), g.dtype)
@@ -485,23 +460,23 @@ def _problem_sums(g, sh, n_lead, n_b):
 
 
 @_jit
-def _tables(u2, u4, trig, trig_l, n_lead, n_b, like):
-    """Every op's matrices: 2x2 [N2, 2, 2, 2, N] and 4x4 [N4, 2, 4, 4, N] (op, re/im, row,
-    col); a shared op's built once per problem (from trig_l) and copied to its samples."""
-    members, paulis, per, sh, ga, gb = u2
-    members4, per4, sh4, cols, vals, ga4, gb4 = u4
+def _tables(u2, u4, trig, trig_l, like):
+    """One problem's matrices: the per-sample ops' 2x2 [N2, 2, 2, 2, B] and 4x4
+    [N4, 2, 4, 4, B] (op, re/im, row, col, sample) and the shared ops' one matrix each
+    [N2, 2, 2, 2], [N4, 2, 4, 4] (from trig_l [4, A, 1]), with the shared flags: the
+    kernels' `tables`."""
+    members, paulis, per, sh, ga, gb, flags = u2
+    members4, per4, sh4, cols, vals, ga4, gb4, flags4 = u4
     n2, n4, n_s = members.shape[0], members4.shape[0], trig.shape[2]
     t2 = np.empty((n2, 2, 2, 2, n_s), like.dtype)
     hk.build_u2(members, gb, paulis, trig, t2, per)
-    h = np.empty((n2, 2, 2, 2, n_lead), like.dtype)
+    h = np.empty((n2, 2, 2, 2, 1), like.dtype)
     hk.build_u2(members, gb, paulis, trig_l, h, sh)
-    _broadcast(h.reshape(n2, 8, n_lead), t2.reshape(n2, 8, n_s), sh, n_lead, n_b)
     t4 = np.empty((n4, 2, 4, 4, n_s), like.dtype)
     hk.build_u4(members4, cols, vals, gb4, trig, t4, per4)
-    h4 = np.empty((n4, 2, 4, 4, n_lead), like.dtype)
+    h4 = np.empty((n4, 2, 4, 4, 1), like.dtype)
     hk.build_u4(members4, cols, vals, gb4, trig_l, h4, sh4)
-    _broadcast(h4.reshape(n4, 32, n_lead), t4.reshape(n4, 32, n_s), sh4, n_lead, n_b)
-    return t2, t4
+    return (t2, t4, h.reshape(n2, 2, 2, 2), h4.reshape(n4, 2, 4, 4), flags, flags4)
 
 
 @_jit
@@ -509,8 +484,8 @@ def _angle_grads(u2, u4, trig, trig_l, g2, g4, n_lead, n_b):
     """d/d(angle rows): the per-sample rows [As, N] from the per-sample ops, the shared
     rows per problem [A, L] (rows below As zero) from the shared ops, whose cotangents are
     summed over each problem's samples first."""
-    members, paulis, per, sh, ga, gb = u2
-    members4, per4, sh4, cols, vals, ga4, gb4 = u4
+    members, paulis, per, sh, ga, gb, _ = u2
+    members4, per4, sh4, cols, vals, ga4, gb4, _ = u4
     n2, n4, n_s = members.shape[0], members4.shape[0], trig.shape[2]
     dtheta = np.zeros((trig.shape[1], n_s), g2.dtype)
     hk.grad_u2(members, ga, gb, paulis, trig, g2, dtheta, per)
@@ -526,52 +501,52 @@ def _angle_grads(u2, u4, trig, trig_l, g2, g4, n_lead, n_b):
 
 @_jit
 def forward_frame(frame, like):
-    """The forward target's body (see the module docstring)."""
+    """The forward target's body (see the module docstring), one problem at a time."""
     n, program, perms, inverses, u2, u4, signs = _plan(frame, like)
-    trig, trig_l, n_lead, n_b = _inputs(frame, like)
-    d, n_r, n_s = 1 << n, signs.shape[1], n_lead * n_b
-    t2, t4 = _tables(u2, u4, trig, trig_l, n_lead, n_b, like)
-    psi = np.empty((2, d, n_s), like.dtype)
-    out = np.empty((n_r, n_s), like.dtype)
-    hk.forward(program, n, perms, inverses, t2, t4, signs, psi, out)
+    trig, th, n_lead, n_b = _inputs(frame, like)
+    d, n_r = 1 << n, signs.shape[1]
     readouts, _ = _buffer(frame, True, 0, like)
     r = readouts.reshape(n_lead, n_b, n_r)
+    psi_out, _ = _buffer(frame, True, 1, like)
+    psi_all = psi_out.reshape(n_lead, 2, d, n_b)
+    out = np.empty((n_r, n_b), like.dtype)
     for ell in range(n_lead):
+        tables = _tables(u2, u4, trig[ell], _problem_trig(th[ell], trig.shape[2]), like)
+        hk.forward(program, n, perms, inverses, tables, signs, psi_all[ell], out)
         for b in range(n_b):
             for k in range(n_r):
-                r[ell, b, k] = out[k, ell * n_b + b]
-    psi_out, _ = _buffer(frame, True, 1, like)
-    _unfold(psi.reshape(2 * d, n_s), n_lead, 2 * d, n_b, psi_out)
+                r[ell, b, k] = out[k, b]
 
 
 @_jit
 def backward_frame(frame, like):
-    """The backward target's body (see the module docstring)."""
+    """The backward target's body (see the module docstring), one problem at a time."""
     n, program, perms, inverses, u2, u4, signs = _plan(frame, like)
-    trig, trig_l, n_lead, n_b = _inputs(frame, like)
-    d, n_r, n_s = 1 << n, signs.shape[1], n_lead * n_b
+    trig, th, n_lead, n_b = _inputs(frame, like)
+    d, n_r, a_s = 1 << n, signs.shape[1], trig.shape[2]
     psi_in, _ = _buffer(frame, False, 4, like)
-    psi = _fold(psi_in, n_lead, 2 * d, n_b).reshape(2, d, n_s)
+    psi_all = psi_in.reshape(n_lead, 2, d, n_b)
     ct_in, _ = _buffer(frame, False, 5, like)
     c = ct_in.reshape(n_lead, n_b, n_r)
-    ct = np.empty((n_r, n_s), like.dtype)
+    out0, _ = _buffer(frame, True, 0, like)
+    ds = out0.reshape(n_lead, a_s, n_b)
+    out1, _ = _buffer(frame, True, 1, like)
+    a_h = th.shape[2]
+    dh = out1.reshape(n_lead, a_h)
+    ct = np.empty((n_r, n_b), like.dtype)
     for ell in range(n_lead):
         for b in range(n_b):
             for k in range(n_r):
-                ct[k, ell * n_b + b] = c[ell, b, k]
-    t2, t4 = _tables(u2, u4, trig, trig_l, n_lead, n_b, like)
-    g2 = np.zeros_like(t2)
-    g4 = np.zeros_like(t4)
-    hk.backward(program, n, perms, inverses, t2, t4, signs, psi, ct, g2, g4)
-    dtheta, dth_l = _angle_grads(u2, u4, trig, trig_l, g2, g4, n_lead, n_b)
-    out0, _ = _buffer(frame, True, 0, like)
-    _unfold(dtheta, n_lead, trig.shape[1], n_b, out0)
-    out1, _ = _buffer(frame, True, 1, like)
-    a_s, a_h = trig.shape[1], trig_l.shape[1] - trig.shape[1]
-    dh = out1.reshape(n_lead, a_h)
-    for ell in range(n_lead):
+                ct[k, b] = c[ell, b, k]
+        trig_l = _problem_trig(th[ell], a_s)
+        tables = _tables(u2, u4, trig[ell], trig_l, like)
+        g2 = np.zeros_like(tables[0])
+        g4 = np.zeros_like(tables[1])
+        hk.backward(program, n, perms, inverses, tables, signs, psi_all[ell], ct, g2, g4)
+        dtheta, dth_l = _angle_grads(u2, u4, trig[ell], trig_l, g2, g4, 1, n_b)
+        ds[ell] = dtheta
         for r in range(a_h):
-            dh[ell, r] = dth_l[a_s + r, ell]
+            dh[ell, r] = dth_l[a_s + r, 0]
 
 
 _SIG = types.voidptr(types.voidptr)

@@ -2,20 +2,24 @@
 
 The states of a batch of N samples are one real array psi [2, 2^n, N] (re, im), the
 samples on the fast axis, so that every innermost loop runs over samples and compiles to
-vector instructions. An op is one loop nest over the whole state (a call per run of rows
-cost more than the arithmetic at these sizes); it reads psi and writes a small scratch,
-copied back (LLVM vectorises a loop whose stores go to another array than its loads
-after one overlap check, and leaves a loop that reads and writes rows of one array
-scalar). An op is a row of `program` [n_ops, 4] = (kind, qubit a, qubit b, table index):
+vector instructions. An op with a matrix per sample is one loop nest over the whole state
+(a call per run of rows cost more than the arithmetic at these sizes); it reads psi and
+writes a small scratch, copied back (LLVM vectorises a loop whose stores go to another
+array than its loads after one overlap check, and leaves a loop that reads and writes rows
+of one array scalar); a shared op updates its runs in place through one view per row and
+part (re, im), which LLVM takes for separate arrays and vectorises. An op is a row of
+`program` [n_ops, 4] = (kind, qubit a, qubit b, table index):
 
     U2    2x2 on qubit a:                     table [N2, 2, 2, 2, N] (op, re/im, row, col)
     U4    4x4 on qubits (a, b), a the high bit: table [N4, 2, 4, 4, N]
     PERM  amplitudes permuted, new = old[perm]: perms [P, 2^n] and their inverses
 
-Qubit 0 is the most significant bit of an amplitude's index (as everywhere in qrl). A matrix
-shared by the batch is given once per sample too (broadcast by the caller): the loops then
-have one shape, and the samples of several problems (seeds vmapped together) form one long
-row, which is what makes the loops fast (a 32-sample row is mostly loop overhead).
+Qubit 0 is the most significant bit of an amplitude's index (as everywhere in qrl). The
+samples of a call are one problem's (the handlers run vmapped problems one after another):
+an op whose matrix reads only weights (flagged shared) has one matrix for all of them,
+whose 8 or 32 entries are scalars, and then each run of contiguous rows x samples is one
+long loop (`_u2_shared`, `_u4_shared`: 2-4x faster than a loop per row at 10 qubits);
+an op that reads inputs has a matrix per sample and a loop per row over the samples.
 
 No fast-math flags, not even FMA contraction: with them numba's in-process compile and
 its cached code rounded differently (measured: the same inputs gave states 1e-7 apart), so
@@ -117,6 +121,101 @@ def _u4(psi, n, qa, qb, m, dag, t):
             psi[1, i3, k] = t[1, 3, k]
 
 
+@_inline
+def _pair_run(x0r, x0i, x1r, x1i, ar, ai, br, bi, cr, ci, dr, di):
+    """x0, x1 <- a x0 + b x1, c x0 + d x1 over one contiguous run (re/im views), in place:
+    the views are separate arrays to LLVM, which then vectorises the in-place loop."""
+    for e in range(x0r.shape[0]):
+        xr, xi, yr, yi = x0r[e], x0i[e], x1r[e], x1i[e]
+        x0r[e] = ar * xr - ai * xi + br * yr - bi * yi
+        x0i[e] = ar * xi + ai * xr + br * yi + bi * yr
+        x1r[e] = cr * xr - ci * xi + dr * yr - di * yi
+        x1i[e] = cr * xi + ci * xr + dr * yi + di * yr
+
+
+@_jit
+def _u2_shared(psi, n, q, m, dag):
+    """As _u2 for a matrix shared by every sample of psi: m [2, 2, 2] (re/im, row, col).
+    Its entries are scalars, so each run of s = 2^(n-1-q) rows x N samples and its partner
+    run are one long contiguous loop (per-sample matrices need a loop per row). The
+    adjoint's entries are conj(m[c, r]): the same arithmetic as _u2's adjoint, bit for bit
+    (x - (-y) rounds as x + y)."""
+    s = 1 << (n - 1 - q)
+    d, n_s = psi.shape[1], psi.shape[2]
+    f = psi.reshape(2, d * n_s)
+    if dag:
+        ar, ai, br, bi = m[0, 0, 0], -m[1, 0, 0], m[0, 1, 0], -m[1, 1, 0]
+        cr, ci, dr, di = m[0, 0, 1], -m[1, 0, 1], m[0, 1, 1], -m[1, 1, 1]
+    else:
+        ar, ai, br, bi = m[0, 0, 0], m[1, 0, 0], m[0, 0, 1], m[1, 0, 1]
+        cr, ci, dr, di = m[0, 1, 0], m[1, 1, 0], m[0, 1, 1], m[1, 1, 1]
+    run = s * n_s
+    for h in range(0, d, 2 * s):
+        o, p = h * n_s, (h + s) * n_s
+        _pair_run(f[0, o:o + run], f[1, o:o + run], f[0, p:p + run], f[1, p:p + run],
+                  ar, ai, br, bi, cr, ci, dr, di)
+
+
+@_inline
+def _quad_run(a0, b0, a1, b1, a2, b2, a3, b3, e):
+    """Rows 0-3 (re a, im b; contiguous views) <- E rows, E = e [2, 4, 4] as scalars; each
+    output summed in _u4's order."""
+    e00r, e00i, e01r, e01i = e[0, 0, 0], e[1, 0, 0], e[0, 0, 1], e[1, 0, 1]
+    e02r, e02i, e03r, e03i = e[0, 0, 2], e[1, 0, 2], e[0, 0, 3], e[1, 0, 3]
+    e10r, e10i, e11r, e11i = e[0, 1, 0], e[1, 1, 0], e[0, 1, 1], e[1, 1, 1]
+    e12r, e12i, e13r, e13i = e[0, 1, 2], e[1, 1, 2], e[0, 1, 3], e[1, 1, 3]
+    e20r, e20i, e21r, e21i = e[0, 2, 0], e[1, 2, 0], e[0, 2, 1], e[1, 2, 1]
+    e22r, e22i, e23r, e23i = e[0, 2, 2], e[1, 2, 2], e[0, 2, 3], e[1, 2, 3]
+    e30r, e30i, e31r, e31i = e[0, 3, 0], e[1, 3, 0], e[0, 3, 1], e[1, 3, 1]
+    e32r, e32i, e33r, e33i = e[0, 3, 2], e[1, 3, 2], e[0, 3, 3], e[1, 3, 3]
+    for k in range(a0.shape[0]):
+        x0r, x0i, x1r, x1i = a0[k], b0[k], a1[k], b1[k]
+        x2r, x2i, x3r, x3i = a2[k], b2[k], a3[k], b3[k]
+        a0[k] = (((e00r * x0r - e00i * x0i) + (e01r * x1r - e01i * x1i))
+                 + (e02r * x2r - e02i * x2i)) + (e03r * x3r - e03i * x3i)
+        b0[k] = (((e00r * x0i + e00i * x0r) + (e01r * x1i + e01i * x1r))
+                 + (e02r * x2i + e02i * x2r)) + (e03r * x3i + e03i * x3r)
+        a1[k] = (((e10r * x0r - e10i * x0i) + (e11r * x1r - e11i * x1i))
+                 + (e12r * x2r - e12i * x2i)) + (e13r * x3r - e13i * x3i)
+        b1[k] = (((e10r * x0i + e10i * x0r) + (e11r * x1i + e11i * x1r))
+                 + (e12r * x2i + e12i * x2r)) + (e13r * x3i + e13i * x3r)
+        a2[k] = (((e20r * x0r - e20i * x0i) + (e21r * x1r - e21i * x1i))
+                 + (e22r * x2r - e22i * x2i)) + (e23r * x3r - e23i * x3i)
+        b2[k] = (((e20r * x0i + e20i * x0r) + (e21r * x1i + e21i * x1r))
+                 + (e22r * x2i + e22i * x2r)) + (e23r * x3i + e23i * x3r)
+        a3[k] = (((e30r * x0r - e30i * x0i) + (e31r * x1r - e31i * x1i))
+                 + (e32r * x2r - e32i * x2i)) + (e33r * x3r - e33i * x3i)
+        b3[k] = (((e30r * x0i + e30i * x0r) + (e31r * x1i + e31i * x1r))
+                 + (e32r * x2i + e32i * x2r)) + (e33r * x3i + e33i * x3r)
+
+
+@_jit
+def _u4_shared(psi, n, qa, qb, m, dag):
+    """As _u4 for a matrix shared by every sample of psi: m [2, 4, 4] (the entries used:
+    m, or conj(m^T) for the adjoint, as _u4 forms them). The four rows
+    of a group come in contiguous runs of min(2^(n-1-qa), 2^(n-1-qb)) rows x N samples,
+    one loop each."""
+    sa, sb = 1 << (n - 1 - qa), 1 << (n - 1 - qb)
+    d, n_s = psi.shape[1], psi.shape[2]
+    e = np.empty_like(m)
+    for r in range(4):
+        for c in range(4):
+            if dag:
+                e[0, r, c], e[1, r, c] = m[0, c, r], -m[1, c, r]
+            else:
+                e[0, r, c], e[1, r, c] = m[0, r, c], m[1, r, c]
+    step = min(sa, sb)
+    run = step * n_s
+    f = psi.reshape(2, d * n_s)
+    for i in range(0, d, step):
+        if i & sa or i & sb:
+            continue
+        o0, o1, o2, o3 = i * n_s, (i | sb) * n_s, (i | sa) * n_s, (i | sa | sb) * n_s
+        _quad_run(f[0, o0:o0 + run], f[1, o0:o0 + run], f[0, o1:o1 + run],
+                  f[1, o1:o1 + run], f[0, o2:o2 + run], f[1, o2:o2 + run],
+                  f[0, o3:o3 + run], f[1, o3:o3 + run], e)
+
+
 @_jit
 def _copy_row(dst, src):
     for k in range(dst.shape[0]):
@@ -145,14 +244,21 @@ def _permute(x, p, tmp):
 
 
 @_jit
-def _apply(psi, n, op, t2, t4, perms, inverses, dag, scratch):
+def _apply(psi, n, op, tables, perms, inverses, dag, scratch):
     """One op of the program on the state psi [2, 2^n, N] (its adjoint if `dag`);
-    scratch [2, 4, N]."""
+    tables = (t2, t4, s2, s4, sh2, sh4) (see forward), scratch [2, 4, N]."""
+    t2, t4, s2, s4, sh2, sh4 = tables
     kind, qa, qb, t = op[0], op[1], op[2], op[3]
     if kind == U2:
-        _u2(psi, n, qa, t2[t], dag, scratch)
+        if sh2[t]:
+            _u2_shared(psi, n, qa, s2[t], dag)
+        else:
+            _u2(psi, n, qa, t2[t], dag, scratch)
     elif kind == U4:
-        _u4(psi, n, qa, qb, t4[t], dag, scratch)
+        if sh4[t]:
+            _u4_shared(psi, n, qa, qb, s4[t], dag)
+        else:
+            _u4(psi, n, qa, qb, t4[t], dag, scratch)
     else:
         p = inverses[t] if dag else perms[t]
         _permute(psi[0], p, scratch[0, 0])
@@ -190,15 +296,51 @@ def _u2_cotangent(lam, psi, n, q, g):
 
 @_jit
 def _u4_cotangent(lam, psi, n, qa, qb, g):
-    """As _u2_cotangent for a 4x4 op on qubits (qa, qb); g [2, 4, 4, N]."""
+    """As _u2_cotangent for a 4x4 op on qubits (qa, qb); g [2, 4, 4, N]. One loop per group
+    of four rows, all sixteen entries in it (each entry still summed over the groups in
+    order)."""
     sa, sb = 1 << (n - 1 - qa), 1 << (n - 1 - qb)
     for i in range(psi.shape[1]):
         if i & sa or i & sb:
             continue
-        rows = (i, i | sb, i | sa, i | sa | sb)
-        for r in range(4):
-            for c in range(4):
-                _accumulate(g, lam, rows[r], psi, rows[c], r, c)
+        i0, i1, i2, i3 = i, i | sb, i | sa, i | sa | sb
+        for k in range(psi.shape[2]):
+            l0r, l0i, l1r, l1i = lam[0, i0, k], lam[1, i0, k], lam[0, i1, k], lam[1, i1, k]
+            l2r, l2i, l3r, l3i = lam[0, i2, k], lam[1, i2, k], lam[0, i3, k], lam[1, i3, k]
+            p0r, p0i, p1r, p1i = psi[0, i0, k], psi[1, i0, k], psi[0, i1, k], psi[1, i1, k]
+            p2r, p2i, p3r, p3i = psi[0, i2, k], psi[1, i2, k], psi[0, i3, k], psi[1, i3, k]
+            g[0, 0, 0, k] += l0r * p0r + l0i * p0i
+            g[1, 0, 0, k] += l0r * p0i - l0i * p0r
+            g[0, 0, 1, k] += l0r * p1r + l0i * p1i
+            g[1, 0, 1, k] += l0r * p1i - l0i * p1r
+            g[0, 0, 2, k] += l0r * p2r + l0i * p2i
+            g[1, 0, 2, k] += l0r * p2i - l0i * p2r
+            g[0, 0, 3, k] += l0r * p3r + l0i * p3i
+            g[1, 0, 3, k] += l0r * p3i - l0i * p3r
+            g[0, 1, 0, k] += l1r * p0r + l1i * p0i
+            g[1, 1, 0, k] += l1r * p0i - l1i * p0r
+            g[0, 1, 1, k] += l1r * p1r + l1i * p1i
+            g[1, 1, 1, k] += l1r * p1i - l1i * p1r
+            g[0, 1, 2, k] += l1r * p2r + l1i * p2i
+            g[1, 1, 2, k] += l1r * p2i - l1i * p2r
+            g[0, 1, 3, k] += l1r * p3r + l1i * p3i
+            g[1, 1, 3, k] += l1r * p3i - l1i * p3r
+            g[0, 2, 0, k] += l2r * p0r + l2i * p0i
+            g[1, 2, 0, k] += l2r * p0i - l2i * p0r
+            g[0, 2, 1, k] += l2r * p1r + l2i * p1i
+            g[1, 2, 1, k] += l2r * p1i - l2i * p1r
+            g[0, 2, 2, k] += l2r * p2r + l2i * p2i
+            g[1, 2, 2, k] += l2r * p2i - l2i * p2r
+            g[0, 2, 3, k] += l2r * p3r + l2i * p3i
+            g[1, 2, 3, k] += l2r * p3i - l2i * p3r
+            g[0, 3, 0, k] += l3r * p0r + l3i * p0i
+            g[1, 3, 0, k] += l3r * p0i - l3i * p0r
+            g[0, 3, 1, k] += l3r * p1r + l3i * p1i
+            g[1, 3, 1, k] += l3r * p1i - l3i * p1r
+            g[0, 3, 2, k] += l3r * p2r + l3i * p2i
+            g[1, 3, 2, k] += l3r * p2i - l3i * p2r
+            g[0, 3, 3, k] += l3r * p3r + l3i * p3i
+            g[1, 3, 3, k] += l3r * p3i - l3i * p3r
 
 
 @_jit
@@ -235,21 +377,25 @@ def _axpy_rows(y, a, x):
 
 
 @_jit
-def forward(program, n, perms, inverses, t2, t4, signs, psi, readouts):
+def forward(program, n, perms, inverses, tables, signs, psi, readouts):
     """Run every sample from |0...0>: final states into psi [2, 2^n, N] and readouts
-    [R, N] = sum_i signs[i, r] |psi_i|^2."""
+    [R, N] = sum_i signs[i, r] |psi_i|^2. tables = (t2, t4, s2, s4, sh2, sh4): the ops'
+    matrices per sample (t2 [N2, 2, 2, 2, N], t4 [N4, 2, 4, 4, N]) and, for the ops
+    flagged in sh2 [N2] / sh4 [N4], the one matrix of all N samples (s2 [N2, 2, 2, 2], s4
+    [N4, 2, 4, 4]; the batch is then one problem's samples)."""
     scratch = np.empty((2, 4, psi.shape[2]), psi.dtype)
     psi[:] = 0.0
     psi[0, 0, :] = 1.0
     for o in range(program.shape[0]):
-        _apply(psi, n, program[o], t2, t4, perms, inverses, False, scratch)
+        _apply(psi, n, program[o], tables, perms, inverses, False, scratch)
     _probs_readouts(psi[0], psi[1], signs, readouts)
 
 
 @_jit
-def backward(program, n, perms, inverses, t2, t4, signs, psi_out, ct, g2, g4):
+def backward(program, n, perms, inverses, tables, signs, psi_out, ct, g2, g4):
     """The adjoint sweep from the final states psi_out [2, 2^n, N] and the readouts'
-    cotangent ct [R, N]; the matrices' cotangents are added into g2, g4 (zeros on entry)."""
+    cotangent ct [R, N]; the matrices' cotangents are added into g2, g4 (zeros on entry;
+    per sample, shared ops too); tables as in forward."""
     d, n_s = psi_out.shape[1], psi_out.shape[2]
     scratch = np.empty((2, 4, n_s), psi_out.dtype)
     psi = psi_out.copy()
@@ -263,9 +409,9 @@ def backward(program, n, perms, inverses, t2, t4, signs, psi_out, ct, g2, g4):
         _times_rows(lam[1, i], w, psi[1, i])
     for o in range(program.shape[0] - 1, -1, -1):
         op = program[o]
-        _apply(psi, n, op, t2, t4, perms, inverses, True, scratch)
+        _apply(psi, n, op, tables, perms, inverses, True, scratch)
         _cotangent(lam, psi, n, op, g2, g4)
-        _apply(lam, n, op, t2, t4, perms, inverses, True, scratch)
+        _apply(lam, n, op, tables, perms, inverses, True, scratch)
 
 
 @_jit
