@@ -72,7 +72,7 @@ def test_host_refuses_other_diffs():
 
 
 @pytest.mark.slow  # the float64 handlers compile on first use (minutes on 2 cores)
-@pytest.mark.parametrize("n", [5, 10])
+@pytest.mark.parametrize("n", [5, 10, 14])  # 14: the largest size auto gives host
 def test_complex128_matches_cirq_and_backprop(n):
     with jax.enable_x64(True):
         circuit = build_circuit("released", n, 4, "D")
