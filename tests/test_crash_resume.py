@@ -188,7 +188,7 @@ def test_the_nan_stop_keeps_no_ruined_checkpoint(tmp_path, capsys):
     try:
         run(cfg, tmp_path / "r")
     except Diverged as err:
-        assert "checkpoint 25 is kept (finite parameters" in str(err)
+        assert "the checkpoint at frame 100 (step 25) is kept (finite parameters" in str(err)
         assert "step 50 was not saved: its parameter norm" in str(err)
     assert capsys.readouterr().err.count("step 50 was not saved") == 1
     ckpt = Checkpoints(tmp_path / "r" / "checkpoints")
@@ -308,3 +308,20 @@ def test_a_resume_of_a_finished_run_says_so_and_changes_nothing(full_run, tmp_pa
     assert after == before
     assert again == json.loads((copy / "results.json").read_text())
     assert "is a finished run" in capsys.readouterr().err
+
+
+def test_a_stop_names_its_checkpoint_by_frame_and_step(tmp_path):
+    """PPO's 4 envs: its checkpoint 18000 (vector steps, the folder's name) holds frame
+    72,000 per seed, the unit of the progress bar and of the interrupt's "at frame": the
+    stop message says both, not a bare step beside a frame count."""
+    from types import SimpleNamespace
+
+    from qrl.train.driver import last_good
+
+    cfg = SimpleNamespace(env=SimpleNamespace(num_envs=4), frame_skip=1)
+    book = SimpleNamespace(config=cfg, checkpoints=SimpleNamespace(latest=lambda: 18000))
+    msg = last_good(book, tmp_path / "r")
+    assert msg.startswith("the checkpoint at frame 72000 (step 18000), with its checksums, "
+                          "is the last good one: continue with --resume ")
+    none = SimpleNamespace(config=cfg, checkpoints=SimpleNamespace(latest=lambda: None))
+    assert last_good(none, tmp_path / "r").startswith("no checkpoint was saved yet")

@@ -104,7 +104,7 @@ def kept_message(book: RunBook, guard: KeepGood, skipped: str | None,
                 "with a lower learning rate")
     h = guard.kept or {}
     norm, loss = h.get("param_norm"), h.get("loss")
-    what = f"checkpoint {latest} is kept"
+    what = f"{checkpoint_at(book, latest)} is kept"
     if norm is not None:
         what += f" (finite parameters, norm {norm:.3g}"
         what += f", mean {loss_name} {loss:.3g})" if loss is not None else ")"
@@ -238,5 +238,11 @@ def last_good(book: RunBook, out: Path) -> str:
     latest = book.checkpoints.latest()
     if latest is None:
         return f"no checkpoint was saved yet: --resume {out} starts it again"
-    return f"checkpoint {latest} (with its checksums) is the last good one: continue with " \
-           f"--resume {out}"
+    return f"{checkpoint_at(book, latest)}, with its checksums, is the last good one: " \
+           f"continue with --resume {out}"
+
+
+def checkpoint_at(book: RunBook, step: int) -> str:
+    """A checkpoint named by the frame it holds (per seed, the unit of the progress bar and
+    of --total-frames) and by its step (vector steps: the name of its folder)."""
+    return f"the checkpoint at frame {step * frames_per_step(book.config)} (step {step})"
