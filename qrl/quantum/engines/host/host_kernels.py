@@ -21,6 +21,10 @@ whose 8 or 32 entries are scalars, and then each run of contiguous rows x sample
 long loop (`_u2_shared`, `_u4_shared`: 2-4x faster than a loop per row at 10 qubits);
 an op that reads inputs has a matrix per sample and a loop per row over the samples.
 
+The kernels whose arrays never share memory (the cotangents, the per-sample ops) are
+compiled with numba's `noalias` flag (`_jit_noalias`): LLVM then vectorises them without
+runtime overlap checks, which at 32 samples per row cost more than the loop.
+
 No fast-math flags, not even FMA contraction: with them numba's in-process compile and
 its cached code rounded differently (measured: the same inputs gave states 1e-7 apart), so
 a run's numbers depended on whether the cache was warm. Plain IEEE arithmetic gives the
@@ -38,16 +42,32 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from numba.core.compiler import Compiler
 
 U2, U4, PERM = 0, 1, 2
 
 _jit = nb.njit(cache=True, nogil=True)
+
+
+class _NoAliasCompiler(Compiler):
+    """numba's compiler with its `noalias` flag on (not a public jit option): every
+    pointer argument (an array's data) is marked noalias for LLVM."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.state.flags.noalias = True
+
+
+# for kernels whose array arguments never share memory (a promise the callers keep): LLVM
+# then vectorises their loops without runtime overlap checks, which at 32 samples per row
+# cost more than the loop (a 2x2 op's cotangent at 10 qubits x 32: 57 -> 32 us, bit for bit)
+_jit_noalias = nb.njit(cache=True, nogil=True, pipeline_class=_NoAliasCompiler)
 # inlined into the caller at numba IR level: a call passing arrays costs their reference
 # counting (~100 ns here), more than a 4x4 gate's arithmetic
 _inline = nb.njit(cache=True, nogil=True, inline="always")
 
 
-@_jit
+@_jit_noalias
 def _u2(psi, n, q, m, dag, t):
     """psi [2, 2^n, N] <- M (or M^dagger) on qubit q, in place; m [2, 2, 2, N] (re/im, row,
     col), t [2, 2, N] scratch. The amplitudes with qubit q at 0 come in runs of
@@ -83,7 +103,7 @@ def _u2(psi, n, q, m, dag, t):
                 psi[1, j + s, k] = t[1, 1, k]
 
 
-@_jit
+@_jit_noalias
 def _u4(psi, n, qa, qb, m, dag, t):
     """psi [2, 2^n, N] <- M (or M^dagger) on qubits (qa, qb), qa the high bit, in place;
     m [2, 4, 4, N], t [2, 4, N] scratch. Each output row is summed in the order of a running
@@ -265,17 +285,7 @@ def _apply(psi, n, op, tables, perms, inverses, dag, scratch):
         _permute(psi[1], p, scratch[0, 0])
 
 
-@_jit
-def _accumulate(g, lam, a, psi, c, r, col):
-    """g[:, r, col] += conj(lam[a]) psi[c] per sample (re, im): one entry of a cotangent
-    (two stores per loop: a loop storing all eight entries of a row stayed scalar)."""
-    for k in range(psi.shape[2]):
-        lr, li, pr, pi = lam[0, a, k], lam[1, a, k], psi[0, c, k], psi[1, c, k]
-        g[0, r, col, k] += lr * pr + li * pi
-        g[1, r, col, k] += lr * pi - li * pr
-
-
-@_jit
+@_jit_noalias
 def _u2_cotangent(lam, psi, n, q, g):
     """g[r, c] += sum over the other qubits of conj(lambda)[r] psi[c] per sample, for a
     2x2 op on qubit q; lam, psi [2, 2^n, N], g [2, 2, 2, N]."""
@@ -294,53 +304,35 @@ def _u2_cotangent(lam, psi, n, q, g):
                     g[1, r, 1, k] += lr * p1i - li * p1r
 
 
-@_jit
+@_jit_noalias
 def _u4_cotangent(lam, psi, n, qa, qb, g):
-    """As _u2_cotangent for a 4x4 op on qubits (qa, qb); g [2, 4, 4, N]. One loop per group
-    of four rows, all sixteen entries in it (each entry still summed over the groups in
-    order)."""
+    """As _u2_cotangent for a 4x4 op on qubits (qa, qb); g [2, 4, 4, N]. One pass over the
+    groups of four rows per row r of g and pair of columns, each through per-row views
+    (four stores per loop: LLVM vectorises it; with all sixteen entries in one loop it
+    needed too many overlap checks and stayed scalar, 225-305 against 71-81 us at 10 qubits
+    x 32). Each entry is still summed over the groups in order."""
     sa, sb = 1 << (n - 1 - qa), 1 << (n - 1 - qb)
-    for i in range(psi.shape[1]):
-        if i & sa or i & sb:
-            continue
-        i0, i1, i2, i3 = i, i | sb, i | sa, i | sa | sb
-        for k in range(psi.shape[2]):
-            l0r, l0i, l1r, l1i = lam[0, i0, k], lam[1, i0, k], lam[0, i1, k], lam[1, i1, k]
-            l2r, l2i, l3r, l3i = lam[0, i2, k], lam[1, i2, k], lam[0, i3, k], lam[1, i3, k]
-            p0r, p0i, p1r, p1i = psi[0, i0, k], psi[1, i0, k], psi[0, i1, k], psi[1, i1, k]
-            p2r, p2i, p3r, p3i = psi[0, i2, k], psi[1, i2, k], psi[0, i3, k], psi[1, i3, k]
-            g[0, 0, 0, k] += l0r * p0r + l0i * p0i
-            g[1, 0, 0, k] += l0r * p0i - l0i * p0r
-            g[0, 0, 1, k] += l0r * p1r + l0i * p1i
-            g[1, 0, 1, k] += l0r * p1i - l0i * p1r
-            g[0, 0, 2, k] += l0r * p2r + l0i * p2i
-            g[1, 0, 2, k] += l0r * p2i - l0i * p2r
-            g[0, 0, 3, k] += l0r * p3r + l0i * p3i
-            g[1, 0, 3, k] += l0r * p3i - l0i * p3r
-            g[0, 1, 0, k] += l1r * p0r + l1i * p0i
-            g[1, 1, 0, k] += l1r * p0i - l1i * p0r
-            g[0, 1, 1, k] += l1r * p1r + l1i * p1i
-            g[1, 1, 1, k] += l1r * p1i - l1i * p1r
-            g[0, 1, 2, k] += l1r * p2r + l1i * p2i
-            g[1, 1, 2, k] += l1r * p2i - l1i * p2r
-            g[0, 1, 3, k] += l1r * p3r + l1i * p3i
-            g[1, 1, 3, k] += l1r * p3i - l1i * p3r
-            g[0, 2, 0, k] += l2r * p0r + l2i * p0i
-            g[1, 2, 0, k] += l2r * p0i - l2i * p0r
-            g[0, 2, 1, k] += l2r * p1r + l2i * p1i
-            g[1, 2, 1, k] += l2r * p1i - l2i * p1r
-            g[0, 2, 2, k] += l2r * p2r + l2i * p2i
-            g[1, 2, 2, k] += l2r * p2i - l2i * p2r
-            g[0, 2, 3, k] += l2r * p3r + l2i * p3i
-            g[1, 2, 3, k] += l2r * p3i - l2i * p3r
-            g[0, 3, 0, k] += l3r * p0r + l3i * p0i
-            g[1, 3, 0, k] += l3r * p0i - l3i * p0r
-            g[0, 3, 1, k] += l3r * p1r + l3i * p1i
-            g[1, 3, 1, k] += l3r * p1i - l3i * p1r
-            g[0, 3, 2, k] += l3r * p2r + l3i * p2i
-            g[1, 3, 2, k] += l3r * p2i - l3i * p2r
-            g[0, 3, 3, k] += l3r * p3r + l3i * p3i
-            g[1, 3, 3, k] += l3r * p3i - l3i * p3r
+    n_s = psi.shape[2]
+    for r in range(4):
+        ra = (sb if r & 1 else 0) | (sa if r & 2 else 0)
+        for cp in range(2):
+            cb = sa if cp else 0
+            g0r, g0i = g[0, r, 2 * cp], g[1, r, 2 * cp]
+            g1r, g1i = g[0, r, 2 * cp + 1], g[1, r, 2 * cp + 1]
+            for i in range(psi.shape[1]):
+                if i & sa or i & sb:
+                    continue
+                a, b0 = i | ra, i | cb
+                b1 = b0 | sb
+                l0, l1, x0, x1 = lam[0, a], lam[1, a], psi[0, b0], psi[1, b0]
+                y0, y1 = psi[0, b1], psi[1, b1]
+                for k in range(n_s):
+                    lr, li = l0[k], l1[k]
+                    p0r, p0i, p1r, p1i = x0[k], x1[k], y0[k], y1[k]
+                    g0r[k] += lr * p0r + li * p0i
+                    g0i[k] += lr * p0i - li * p0r
+                    g1r[k] += lr * p1r + li * p1i
+                    g1i[k] += lr * p1i - li * p1r
 
 
 @_jit
