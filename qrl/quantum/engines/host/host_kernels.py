@@ -306,26 +306,27 @@ def _u2_cotangent(lam, psi, n, q, g):
 
 @_jit_noalias
 def _u4_cotangent(lam, psi, n, qa, qb, g):
-    """As _u2_cotangent for a 4x4 op on qubits (qa, qb); g [2, 4, 4, N]. One pass over the
-    groups of four rows per row r of g and pair of columns, each through per-row views
-    (four stores per loop: LLVM vectorises it; with all sixteen entries in one loop it
-    needed too many overlap checks and stayed scalar, 225-305 against 71-81 us at 10 qubits
-    x 32). Each entry is still summed over the groups in order."""
+    """As _u2_cotangent for a 4x4 op on qubits (qa, qb); g [2, 4, 4, N]. Per pair of
+    columns, one pass over the groups of four rows; per group, a loop per row r of g
+    through per-row views (four stores per loop: LLVM vectorises it; with all sixteen
+    entries in one loop it needed too many overlap checks and stayed scalar, 225-305
+    against 72-100 us at 10 qubits x 32). Each entry is still summed over the groups in
+    order."""
     sa, sb = 1 << (n - 1 - qa), 1 << (n - 1 - qb)
     n_s = psi.shape[2]
-    for r in range(4):
-        ra = (sb if r & 1 else 0) | (sa if r & 2 else 0)
-        for cp in range(2):
-            cb = sa if cp else 0
-            g0r, g0i = g[0, r, 2 * cp], g[1, r, 2 * cp]
-            g1r, g1i = g[0, r, 2 * cp + 1], g[1, r, 2 * cp + 1]
-            for i in range(psi.shape[1]):
-                if i & sa or i & sb:
-                    continue
-                a, b0 = i | ra, i | cb
-                b1 = b0 | sb
-                l0, l1, x0, x1 = lam[0, a], lam[1, a], psi[0, b0], psi[1, b0]
-                y0, y1 = psi[0, b1], psi[1, b1]
+    for cp in range(2):
+        cb = sa if cp else 0
+        for i in range(psi.shape[1]):
+            if i & sa or i & sb:
+                continue
+            b0 = i | cb
+            b1 = b0 | sb
+            x0, x1, y0, y1 = psi[0, b0], psi[1, b0], psi[0, b1], psi[1, b1]
+            for r in range(4):
+                a = i | (sb if r & 1 else 0) | (sa if r & 2 else 0)
+                g0r, g0i = g[0, r, 2 * cp], g[1, r, 2 * cp]
+                g1r, g1i = g[0, r, 2 * cp + 1], g[1, r, 2 * cp + 1]
+                l0, l1 = lam[0, a], lam[1, a]
                 for k in range(n_s):
                     lr, li = l0[k], l1[k]
                     p0r, p0i, p1r, p1i = x0[k], x1[k], y0[k], y1[k]
