@@ -23,15 +23,17 @@ def test_auto_is_host_on_the_cpu_for_the_measured_circuits_and_not_elsewhere():
         assert choose(circuit, "cpu", "backprop") == "heisenberg"   # host: adjoint only
         assert choose(circuit, "cpu", "parameter_shift") == "pairs"
         assert choose(circuit, "cpu", "adjoint", shots=True) == "shots"
-    # to 14 qubits the CPU adjoint is host's (the crossovers), from 15 blocks'; without the
+    # to 16 qubits the CPU adjoint is host's (the crossovers), above blocks'; without the
     # host engine (its FFI refused) the statevector rows below it keep theirs
     no_host = frozenset({"host"})
-    for n, fallback in ((6, "heisenberg"), (7, "pairs"), (10, "blocks"), (14, "blocks")):
+    for n, fallback in ((6, "heisenberg"), (7, "pairs"), (10, "blocks"), (15, "blocks"),
+                        (16, "blocks")):
         circuit = build_circuit("paper", n, 4, "Q")
         assert choose(circuit, "cpu", "adjoint") == "host", n
         assert choose(circuit, "cpu", "adjoint", skip=no_host) == fallback, n
         assert choose(circuit, "gpu", "adjoint") == fallback, n
-    assert choose(build_circuit("paper", 15, 4, "Q"), "cpu", "adjoint") == "blocks"
+    # (every built-in architecture stops at 16 qubits, so blocks' CPU row above it is kept
+    # for circuits built by hand)
 
 
 def test_resolve_model_records_what_runs():

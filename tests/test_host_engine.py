@@ -15,7 +15,7 @@ from conftest import cirq_reference
 
 CASES = [("paper", 4, 4, "Q"), ("paper", 5, 2, "D"), ("released", 5, 4, "Q"),
          ("released", 6, 4, "D"), ("paper", 7, 4, "Q"), ("paper", 10, 4, "Q"),
-         pytest.param("released", 14, 6, "Q", marks=pytest.mark.slow)]
+         pytest.param("released", 16, 6, "Q", marks=pytest.mark.slow)]
 # auto runs host on the CPU up to registry.HOST_UP_TO_QUBITS: the largest case is that size
 
 
@@ -72,7 +72,7 @@ def test_host_refuses_other_diffs():
 
 
 @pytest.mark.slow  # the float64 handlers compile on first use (minutes on 2 cores)
-@pytest.mark.parametrize("n", [5, 10, 14])  # 14: the largest size auto gives host
+@pytest.mark.parametrize("n", [5, 10, 16])  # 16: the largest size auto gives host
 def test_complex128_matches_cirq_and_backprop(n):
     with jax.enable_x64(True):
         circuit = build_circuit("released", n, 4, "D")

@@ -73,11 +73,12 @@ ENGINE_NAMES = ("auto", *(name for name, spec in ENGINES.items() if not spec.sho
 """The names a user types (--engine): the exact engines; an N-shot one is chosen by
 --shots, not typed."""
 
-HOST_UP_TO_QUBITS = 14
-"""The CPU adjoint's crossover (benchmarks/README.md, "Crossovers"): with its shared-op
-kernels host has the fastest gradient at every size to 14 qubits on 1 and 5 vmapped seeds'
-minibatches (14 qubits: 506-560 against 554-752 ms on one seed in two passes, 3.4 against
-3.9 s on five), blocks from 15 (on one seed 1.1-1.7 against 2.6 s)."""
+HOST_UP_TO_QUBITS = 16
+"""The CPU adjoint's crossover (benchmarks/README.md, "Crossovers"): with its vectorised
+cotangents host has the fastest gradient in 16 of 18 rows at 11-16 qubits, 1 and 5 vmapped
+seeds' minibatches, two passes at 14-16 (the others: one seed at 15 in a slow spell, 3.2
+against 1.7 s, and 1.1 against 2.0 s in the other pass; five seeds at 14, 4.37 against
+4.29 s, a tie); blocks above 16 (unmeasured)."""
 
 
 def choose(circuit: Circuit, backend: str, diff: str, shots: bool = False,
@@ -92,7 +93,7 @@ def choose(circuit: Circuit, backend: str, diff: str, shots: bool = False,
         return "pairs"
     if ("host" not in skip and backend == "cpu" and diff == "adjoint"
             and n <= HOST_UP_TO_QUBITS):
-        return "host"  # the CPU adjoint to 14 qubits: fastest measured (HOST_UP_TO_QUBITS)
+        return "host"  # the CPU adjoint to 16 qubits: fastest measured (HOST_UP_TO_QUBITS)
     if n < HEISENBERG_BELOW_QUBITS and suffix_start(circuit):
         return "heisenberg"  # kept on GPU/TPU too: unmeasured there
     if n >= BLOCKS_FROM_QUBITS:

@@ -1,5 +1,5 @@
 """The "host" engine: circuits simulated by compiled CPU loops (host_kernels.py); auto's
-CPU adjoint up to 14 qubits (registry.HOST_UP_TO_QUBITS).
+CPU adjoint up to 16 qubits (registry.HOST_UP_TO_QUBITS).
 
 XLA's CPU code for a few-qubit circuit is a long tail of tiny kernels (issue 15). Here JAX
 only gathers the gates' angles (per sample for layers that read inputs, once per problem for

@@ -446,16 +446,16 @@ def _op_split(shared):
 
 
 @_jit
-def _problem_sums(g, sh, n_lead, n_b):
-    """h[t, ..., problem] = the sum over the problem's samples of g[t, ...] (t in sh)."""
-    h = np.zeros((g.shape[0], g.shape[1], n_lead), g.dtype)
+def _sample_sums(g, sh):
+    """h[t, ..., 0] = the sum over the samples (one problem's) of g[t, ..., sample], for
+    the shared ops t in sh."""
+    h = np.zeros((g.shape[0], g.shape[1], 1), g.dtype)
     for t in sh:
         for i in range(g.shape[1]):
-            for ell in range(n_lead):
-                acc = 0.0
-                for b in range(ell * n_b, (ell + 1) * n_b):
-                    acc += g[t, i, b]
-                h[t, i, ell] = acc
+            acc = 0.0
+            for b in range(g.shape[2]):
+                acc += g[t, i, b]
+            h[t, i, 0] = acc
     return h
 
 
@@ -480,21 +480,20 @@ def _tables(u2, u4, trig, trig_l, like):
 
 
 @_jit
-def _angle_grads(u2, u4, trig, trig_l, g2, g4, n_lead, n_b):
-    """d/d(angle rows): the per-sample rows [As, N] from the per-sample ops, the shared
-    rows per problem [A, L] (rows below As zero) from the shared ops, whose cotangents are
-    summed over each problem's samples first."""
+def _angle_grads(u2, u4, trig, trig_l, g2, g4):
+    """One problem's d/d(angle rows): the per-sample rows [As, B] from the per-sample ops,
+    the shared rows [A, 1] (rows below As zero) from the shared ops, whose cotangents are
+    summed over the samples first."""
     members, paulis, per, sh, ga, gb, _ = u2
     members4, per4, sh4, cols, vals, ga4, gb4, _ = u4
     n2, n4, n_s = members.shape[0], members4.shape[0], trig.shape[2]
     dtheta = np.zeros((trig.shape[1], n_s), g2.dtype)
     hk.grad_u2(members, ga, gb, paulis, trig, g2, dtheta, per)
     hk.grad_u4(members4, cols, vals, ga4, gb4, trig, g4, dtheta, per4)
-    dth_l = np.zeros((trig_l.shape[1], n_lead), g2.dtype)
-    h = _problem_sums(g2.reshape(n2, 8, n_s), sh, n_lead, n_b).reshape(n2, 2, 2, 2, n_lead)
+    dth_l = np.zeros((trig_l.shape[1], 1), g2.dtype)
+    h = _sample_sums(g2.reshape(n2, 8, n_s), sh).reshape(n2, 2, 2, 2, 1)
     hk.grad_u2(members, ga, gb, paulis, trig_l, h, dth_l, sh)
-    h4 = _problem_sums(g4.reshape(n4, 32, n_s), sh4, n_lead, n_b).reshape(
-        n4, 2, 4, 4, n_lead)
+    h4 = _sample_sums(g4.reshape(n4, 32, n_s), sh4).reshape(n4, 2, 4, 4, 1)
     hk.grad_u4(members4, cols, vals, ga4, gb4, trig_l, h4, dth_l, sh4)
     return dtheta, dth_l
 
@@ -543,7 +542,7 @@ def backward_frame(frame, like):
         g2 = np.zeros_like(tables[0])
         g4 = np.zeros_like(tables[1])
         hk.backward(program, n, perms, inverses, tables, signs, psi_all[ell], ct, g2, g4)
-        dtheta, dth_l = _angle_grads(u2, u4, trig[ell], trig_l, g2, g4, 1, n_b)
+        dtheta, dth_l = _angle_grads(u2, u4, trig[ell], trig_l, g2, g4)
         ds[ell] = dtheta
         for r in range(a_h):
             dh[ell, r] = dth_l[a_s + r, 0]
