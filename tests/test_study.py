@@ -645,4 +645,6 @@ def test_policies_report_sets_each_policy_against_its_q_function(tmp_path):
     assert not any(line.startswith("| ppo-pqc vs ppo") for line in text.splitlines())
     assert "`ppo-reup5" in text  # the commands table lists every arm
     assert (tmp_path / "f" / "policies-cartpole-curves.png") in written
-    assert "<!-- study:policy-minatar -->\nNot yet run." in text
+    # no MinAtar summary here: its block is left as the page had it
+    block = lambda t: t[t.index("<!-- study:policy-minatar -->"):]  # noqa: E731
+    assert block(text) == block((REPO / "docs" / "results" / "policies.md").read_text())
