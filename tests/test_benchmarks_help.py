@@ -16,9 +16,9 @@ CLIS = sorted(p.stem for p in BENCHMARKS.glob("*.py") if "__main__" in p.read_te
 
 def test_the_benchmark_list_is_what_users_run():
     assert set(CLIS) == {"atari_envs", "byte_identity", "cleanqrl_dqn", "cleanqrl_ppo",
-                         "crossovers", "gpu", "minatar_pair", "probe", "purejaxrl_ppo",
-                         "run_all", "seed_scaling", "simulator", "train_throughput",
-                         "workload"}
+                         "crossovers", "gpu", "host_threads", "minatar_pair", "probe",
+                         "purejaxrl_ppo", "run_all", "seed_scaling", "simulator",
+                         "train_throughput", "workload"}
 
 
 @pytest.mark.parametrize("name", CLIS)

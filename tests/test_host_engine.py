@@ -343,3 +343,42 @@ def test_a_slow_first_compile_says_what_it_does_once(monkeypatch, capsys):
     monkeypatch.setattr(host, "SAY_AFTER_S", 5.0)   # a fast load says nothing
     host._compiled(np.float64)
     assert capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize("lead,batch,threads", [((), 33, 2), ((), 33, 3), ((3,), 16, 2),
+                                                ((2,), 40, 4)])
+def test_threads_give_one_threads_bits(lead, batch, threads):
+    """A call split over threads (one problem: its samples in shares, 33 = 17 + 16 or
+    11 x 3; vmapped problems: every other problem) gives one thread's readouts and
+    gradients bit for bit (one thread's are checked against Cirq and jax.grad above)."""
+    from qrl.quantum.engines.host import host_ffi
+    from qrl.quantum.engines.host.host import host_readouts
+
+    circuit = build_circuit("paper", 9, 4)
+    assert 2**9 * batch * int(np.prod(lead)) >= host_ffi.THREAD_WORK  # it does split
+    rng = np.random.default_rng(batch)
+    inputs = jnp.asarray(rng.uniform(-np.pi, np.pi, (*lead, batch, circuit.n_inputs)),
+                         jnp.float32)
+    weights = jnp.asarray(rng.uniform(0, 2 * np.pi, (*lead, circuit.n_weights)), jnp.float32)
+    ct = jnp.asarray(rng.normal(size=(*lead, batch, circuit.n_readouts)), jnp.float32)
+
+    def run(n_threads):
+        f = host_readouts(circuit, jnp.complex64, threads=n_threads)
+        for _ in lead:
+            f = jax.vmap(f)
+        out, vjp = jax.vjp(f, inputs, weights)
+        return [np.asarray(a) for a in (out, *vjp(ct))]
+
+    for one, split in zip(run(1), run(threads), strict=True):
+        np.testing.assert_array_equal(split, one)
+    assert np.abs(run(1)[2]).max() > 1e-2  # the weights' gradients are not vacuous
+
+
+def test_a_bad_thread_count_is_one_clear_error(monkeypatch):
+    from qrl.quantum.engines.host.host import host_threads
+
+    monkeypatch.setenv("QRL_HOST_THREADS", "two")
+    with pytest.raises(ConfigError, match="QRL_HOST_THREADS='two': use a whole number"):
+        host_threads()
+    monkeypatch.setenv("QRL_HOST_THREADS", "3")
+    assert host_threads() == 3

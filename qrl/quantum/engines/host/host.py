@@ -10,6 +10,11 @@ other layers fused 4x4 pair ops (fusion.py: e.g. the QCNN's), every op's matrix 
 host from its gates' cos/sin (a weight-only op's once per problem), and the backward pass
 returns d/d(angle) of every gate directly. Its measurements: benchmarks/README.md, "host".
 
+A call large enough to pay for a thread (host_ffi.THREAD_WORK) runs on host_threads()
+threads of its own: vmapped problems split between them, or one problem's samples; every
+sample's numbers, and every sum over samples, are the same as on one thread, bit for bit
+(measured in benchmarks/README.md, "host": 1.5-1.8x at 15 qubits x 32 on 2 cores).
+
 CPU only. It holds, per sample, the final state for the backward pass (2 x 2^n reals) and
 the gates' cos/sin; the sweep holds two states per sample plus each op's matrices for the
 batch (flat in the state's depth: nothing per op is kept across the sweep but the
@@ -19,6 +24,7 @@ matrices, which are O(ops x batch) like the inputs). The handlers compile on fir
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -29,6 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from qrl.errors import ConfigError
 from qrl.quantum.circuit import Circuit
 from qrl.quantum.circuit.gates import PAULI
 from qrl.quantum.engines.options import EngineOptions
@@ -199,14 +206,15 @@ def monomial(mats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return cols, np.stack([v.real, v.imag], axis=-2)
 
 
-def static_operands(hp: HostPlan, real) -> tuple[np.ndarray, np.ndarray]:
-    """The plan as the handlers' two static operands (host_ffi's layout)."""
+def static_operands(hp: HostPlan, real, threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """The plan as the handlers' two static operands (host_ffi's layout); `threads`: how
+    many threads a call may split its problems or samples over."""
     n2, kmax = hp.members.shape
     n4, k4 = hp.members4.shape
     sh2, sh4 = shared_ops(hp)
     cols, vals = monomial(hp.gens4)
     ints = np.concatenate([
-        [hp.n_qubits, hp.program.shape[0], hp.perms.shape[0], n2, kmax, n4, k4],
+        [hp.n_qubits, hp.program.shape[0], hp.perms.shape[0], n2, kmax, n4, k4, threads],
         hp.program.reshape(-1), hp.perms.reshape(-1), hp.members.reshape(-1),
         hp.gate_p.reshape(-1), sh2, hp.members4.reshape(-1), cols.reshape(-1),
         sh4]).astype(np.int32)
@@ -267,11 +275,28 @@ def _target(kind: str, real) -> str:
     return name
 
 
-def host_readouts(circuit: Circuit, dtype, fuse: bool = True) -> Callable:
-    """(inputs[B, n_in], weights[n_w]) -> readouts[B, R], adjoint gradient on the host."""
+def host_threads() -> int:
+    """How many threads a host call may use: QRL_HOST_THREADS where set (1 keeps every call
+    on XLA's thread), else this process's CPUs, at most 8. A call splits its vmapped
+    problems (or, for one problem, its samples) over them only where it is large enough
+    (host_ffi.THREAD_WORK); the numbers do not depend on the split."""
+    said = os.environ.get("QRL_HOST_THREADS")
+    if said is None:
+        return max(1, min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                          else os.cpu_count() or 1))
+    if not said.isdigit() or int(said) < 1:
+        raise ConfigError(f"QRL_HOST_THREADS={said!r}: use a whole number >= 1 (1: no "
+                          "threads of the host engine's own)")
+    return int(said)
+
+
+def host_readouts(circuit: Circuit, dtype, fuse: bool = True,
+                  threads: int | None = None) -> Callable:
+    """(inputs[B, n_in], weights[n_w]) -> readouts[B, R], adjoint gradient on the host;
+    `threads` as host_threads() (its default)."""
     hp = make_host_plan(circuit, fuse)
     real = jnp.zeros((), dtype).real.dtype
-    ints, reals = static_operands(hp, real)
+    ints, reals = static_operands(hp, real, host_threads() if threads is None else threads)
     d, n_r = 2**hp.n_qubits, hp.signs.shape[1]
     a_half, b_phase = (_row_multipliers(hp, i) for i in (0, 1))
     n_s = hp.sample_rows

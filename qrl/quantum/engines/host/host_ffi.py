@@ -15,11 +15,20 @@ ConfigError naming the versions on a mismatch.
 Operands come vmapped with every leading axis broadcast (`vmap_method="broadcast_all"`):
 the handler runs the problems (the flattened leading axes) one after another, each on its
 own samples, with its shared ops' matrices built once (host_kernels' long loops), and
-writes each problem's results in place. The plan's static arrays travel as operands, so
-one handler serves every circuit; one handler per real dtype (float32, float64).
+writes each problem's results in place. A call of at least THREAD_WORK amplitudes x
+samples x problems runs on up to the plan's thread count (ints[7], host.host_threads):
+threads of its own, started with the C library's pthread_create (`_run`), each taking
+every parts-th problem or, for fewer problems than threads, a share of every problem's
+samples; after a samples-split backward the calling thread takes the angle gradients over
+all samples, so every number is the one thread's, bit for bit (tests/test_host_engine.py).
+The workers are cfuncs the handlers call by symbol name (`register_thread_symbols`, before
+a handler is compiled or loaded); where the C library has no pthread_create, a stand-in
+starts nothing and every part runs on the calling thread. The plan's static arrays travel
+as operands, so one handler serves every circuit; one handler per real dtype (float32,
+float64).
 
-Forward target, args: ints [7 + 4 n_ops + P 2^n + 2 N2 K + N2 + 5 N4 K4 + N4] (n, n_ops,
-P, N2, K, N4, K4, program, perms, the 2x2 ops' members, Paulis and shared-op flags, the
+Forward target, args: ints [8 + 4 n_ops + P 2^n + 2 N2 K + N2 + 5 N4 K4 + N4] (n, n_ops,
+P, N2, K, N4, K4, threads, program, perms, the 2x2 ops' members, Paulis and shared-op flags, the
 4x4 ops' members, generator columns and shared-op flags), reals [R 2^n + 2 N2 K + 10 N4 K4]
 (signs, 2x2 gate a, b, 4x4 generator values, gate a, b), trig_s [..., 4, As, B] (the
 per-sample angle rows' cos/sin, see host_engine), trig_h [..., 4, Ah] (the shared rows');
@@ -356,7 +365,7 @@ def _plan(frame, like):
     n, n_ops, n_perm, n2, kmax, n4, k4 = (ints[0], ints[1], ints[2], ints[3], ints[4],
                                           ints[5], ints[6])
     d = 1 << n
-    o = 7
+    o = 8  # ints[7]: the threads a call may use (_parts)
     program = ints[o:o + 4 * n_ops].astype(np.int64).reshape(n_ops, 4)
     o += 4 * n_ops
     perms = ints[o:o + n_perm * d].astype(np.int64).reshape(n_perm, d)
@@ -499,8 +508,11 @@ def _angle_grads(u2, u4, trig, trig_l, g2, g4):
 
 
 @_jit
-def forward_frame(frame, like):
-    """The forward target's body (see the module docstring), one problem at a time."""
+def _forward_part(frame, like, part, parts):
+    """Part `part` of `parts` of the forward target's body (see the module docstring): with
+    at least as many problems as parts, every parts-th problem whole; else every problem's
+    part-th share of the samples. Each part writes only its own problems' or samples'
+    results, and a sample's numbers do not depend on the split."""
     n, program, perms, inverses, u2, u4, signs = _plan(frame, like)
     trig, th, n_lead, n_b = _inputs(frame, like)
     d, n_r = 1 << n, signs.shape[1]
@@ -508,18 +520,38 @@ def forward_frame(frame, like):
     r = readouts.reshape(n_lead, n_b, n_r)
     psi_out, _ = _buffer(frame, True, 1, like)
     psi_all = psi_out.reshape(n_lead, 2, d, n_b)
-    out = np.empty((n_r, n_b), like.dtype)
+    if n_lead >= parts:
+        out = np.empty((n_r, n_b), like.dtype)
+        for ell in range(part, n_lead, parts):
+            tables = _tables(u2, u4, trig[ell], _problem_trig(th[ell], trig.shape[2]), like)
+            hk.forward(program, n, perms, inverses, tables, signs, psi_all[ell], out)
+            for b in range(n_b):
+                for k in range(n_r):
+                    r[ell, b, k] = out[k, b]
+        return
+    lo, hi = part * n_b // parts, (part + 1) * n_b // parts
+    if hi <= lo:
+        return
+    out = np.empty((n_r, hi - lo), like.dtype)
+    psi = np.empty((2, d, hi - lo), like.dtype)
     for ell in range(n_lead):
-        tables = _tables(u2, u4, trig[ell], _problem_trig(th[ell], trig.shape[2]), like)
-        hk.forward(program, n, perms, inverses, tables, signs, psi_all[ell], out)
-        for b in range(n_b):
+        trig_p = np.ascontiguousarray(trig[ell][:, :, lo:hi])
+        tables = _tables(u2, u4, trig_p, _problem_trig(th[ell], trig.shape[2]), like)
+        hk.forward(program, n, perms, inverses, tables, signs, psi, out)
+        psi_all[ell][:, :, lo:hi] = psi
+        for b in range(hi - lo):
             for k in range(n_r):
-                r[ell, b, k] = out[k, b]
+                r[ell, lo + b, k] = out[k, b]
 
 
 @_jit
-def backward_frame(frame, like):
-    """The backward target's body (see the module docstring), one problem at a time."""
+def _backward_part(frame, like, part, parts, g2_at, g4_at):
+    """Part `part` of `parts` of the backward target's body, split as _forward_part. With
+    problems split, a part does its problems whole; with samples split, it writes its
+    samples' cotangents into the matrices' cotangents of every problem (g2_at, g4_at:
+    [L, N2, 2, 2, 2, B], [L, N4, 2, 4, 4, B]), whose angle gradients the calling thread
+    then takes over all samples at once (_angle_grads_all): the same sums, in the same
+    order, as one thread."""
     n, program, perms, inverses, u2, u4, signs = _plan(frame, like)
     trig, th, n_lead, n_b = _inputs(frame, like)
     d, n_r, a_s = 1 << n, signs.shape[1], trig.shape[2]
@@ -527,25 +559,204 @@ def backward_frame(frame, like):
     psi_all = psi_in.reshape(n_lead, 2, d, n_b)
     ct_in, _ = _buffer(frame, False, 5, like)
     c = ct_in.reshape(n_lead, n_b, n_r)
+    if n_lead >= parts:
+        out0, _ = _buffer(frame, True, 0, like)
+        ds = out0.reshape(n_lead, a_s, n_b)
+        out1, _ = _buffer(frame, True, 1, like)
+        a_h = th.shape[2]
+        dh = out1.reshape(n_lead, a_h)
+        ct = np.empty((n_r, n_b), like.dtype)
+        for ell in range(part, n_lead, parts):
+            for b in range(n_b):
+                for k in range(n_r):
+                    ct[k, b] = c[ell, b, k]
+            trig_l = _problem_trig(th[ell], a_s)
+            tables = _tables(u2, u4, trig[ell], trig_l, like)
+            g2 = np.zeros_like(tables[0])
+            g4 = np.zeros_like(tables[1])
+            hk.backward(program, n, perms, inverses, tables, signs, psi_all[ell], ct, g2, g4)
+            dtheta, dth_l = _angle_grads(u2, u4, trig[ell], trig_l, g2, g4)
+            ds[ell] = dtheta
+            for r in range(a_h):
+                dh[ell, r] = dth_l[a_s + r, 0]
+        return
+    lo, hi = part * n_b // parts, (part + 1) * n_b // parts
+    if hi <= lo:
+        return
+    n2, n4 = u2[0].shape[0], u4[0].shape[0]
+    g2_all = carray(_ptr(g2_at), (n_lead, n2, 2, 2, 2, n_b), like.dtype)
+    g4_all = carray(_ptr(g4_at), (n_lead, n4, 2, 4, 4, n_b), like.dtype)
+    ct = np.empty((n_r, hi - lo), like.dtype)
+    for ell in range(n_lead):
+        for b in range(hi - lo):
+            for k in range(n_r):
+                ct[k, b] = c[ell, lo + b, k]
+        trig_p = np.ascontiguousarray(trig[ell][:, :, lo:hi])
+        tables = _tables(u2, u4, trig_p, _problem_trig(th[ell], a_s), like)
+        g2 = np.zeros_like(tables[0])
+        g4 = np.zeros_like(tables[1])
+        psi = np.ascontiguousarray(psi_all[ell][:, :, lo:hi])
+        hk.backward(program, n, perms, inverses, tables, signs, psi, ct, g2, g4)
+        g2_all[ell][:, :, :, :, lo:hi] = g2
+        g4_all[ell][:, :, :, :, lo:hi] = g4
+
+
+@_jit
+def _angle_grads_all(frame, like, g2_all, g4_all):
+    """After a samples-split backward: every problem's angle gradients from its matrices'
+    cotangents over all samples, into the results (as _backward_part does per problem)."""
+    _, _, _, _, u2, u4, _ = _plan(frame, like)
+    trig, th, n_lead, n_b = _inputs(frame, like)
+    a_s, a_h = trig.shape[2], th.shape[2]
     out0, _ = _buffer(frame, True, 0, like)
     ds = out0.reshape(n_lead, a_s, n_b)
     out1, _ = _buffer(frame, True, 1, like)
-    a_h = th.shape[2]
     dh = out1.reshape(n_lead, a_h)
-    ct = np.empty((n_r, n_b), like.dtype)
     for ell in range(n_lead):
-        for b in range(n_b):
-            for k in range(n_r):
-                ct[k, b] = c[ell, b, k]
         trig_l = _problem_trig(th[ell], a_s)
-        tables = _tables(u2, u4, trig[ell], trig_l, like)
-        g2 = np.zeros_like(tables[0])
-        g4 = np.zeros_like(tables[1])
-        hk.backward(program, n, perms, inverses, tables, signs, psi_all[ell], ct, g2, g4)
-        dtheta, dth_l = _angle_grads(u2, u4, trig[ell], trig_l, g2, g4)
+        dtheta, dth_l = _angle_grads(u2, u4, trig[ell], trig_l, g2_all[ell], g4_all[ell])
         ds[ell] = dtheta
         for r in range(a_h):
             dh[ell, r] = dth_l[a_s + r, 0]
+
+
+# A call is split over threads only from this many amplitudes x samples x problems on
+# (benchmarks/README.md, "host": below it a thread's start costs more than it saves).
+THREAD_WORK = 1 << 14
+
+
+@_jit
+def _parts(frame, like):
+    """How many threads this call runs on: the plan's thread count (ints[7]) where the
+    call's work is at least THREAD_WORK, capped by its problems (or, for one problem, its
+    samples); else 1."""
+    ints, _ = _buffer(frame, False, 0, np.empty(0, np.int32))
+    trig, th, n_lead, n_b = _inputs(frame, like)
+    threads = ints[7]
+    if threads < 2 or (1 << ints[0]) * n_b * n_lead < THREAD_WORK:
+        return 1
+    return min(threads, n_lead if n_lead >= 2 else n_b)
+
+
+@_jit
+def _part(w, like):
+    """Run what a block w = (frame, kind, part, parts, g2 at, g4 at) names: part `part` of
+    the forward (kind 0) or backward (1), or (2) the angle gradients after a samples-split
+    backward. Only the workers call it: the handlers reach it through the worker symbol,
+    so its code is compiled once per dtype."""
+    if w[1] == 0:
+        _forward_part(w[0], like, w[2], w[3])
+    elif w[1] == 1:
+        _backward_part(w[0], like, w[2], w[3], w[4], w[5])
+    else:
+        _, _, n_lead, n_b = _inputs(w[0], like)
+        ints, _ = _buffer(w[0], False, 0, np.empty(0, np.int32))
+        _angle_grads_all(w[0], like,
+                         carray(_ptr(w[4]), (n_lead, ints[3], 2, 2, 2, n_b), like.dtype),
+                         carray(_ptr(w[5]), (n_lead, ints[5], 2, 4, 4, n_b), like.dtype))
+
+
+def _worker_name(like) -> str:
+    return "qrl_host_worker_" + ("f32" if like.dtype == types.float32 else "f64")
+
+
+@intrinsic
+def _call_worker(typingctx, block_at, like):
+    """This dtype's worker on the block at block_at, on the calling thread."""
+    name = _worker_name(like)
+    sig = types.void(types.int64, like)
+
+    def codegen(context, builder, signature, args):
+        vp = cgutils.voidptr_t
+        worker = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vp, [vp]),
+                                                name)
+        builder.call(worker, [builder.inttoptr(args[0], vp)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _spawn(typingctx, tid_at, block_at, like):
+    """pthread_create(tid_at, NULL, this dtype's worker, block_at): 0 if the thread
+    started. The worker and pthread_create are symbols `register_thread_symbols` adds to
+    the process (resolved when numba links or loads the handler)."""
+    name = _worker_name(like)
+    sig = types.int32(types.int64, types.int64, like)
+
+    def codegen(context, builder, signature, args):
+        vp = cgutils.voidptr_t
+        worker = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vp, [vp]),
+                                                name)
+        create = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.IntType(32), [vp, vp, vp, vp]),
+            "qrl_pthread_create")
+        return builder.call(create, [builder.inttoptr(args[0], vp), ir.Constant(vp, None),
+                                     builder.bitcast(worker, vp),
+                                     builder.inttoptr(args[1], vp)])
+
+    return sig, codegen
+
+
+@intrinsic
+def _join(typingctx, tid):
+    """pthread_join(tid, NULL)."""
+    sig = types.int32(types.int64)
+
+    def codegen(context, builder, signature, args):
+        vp = cgutils.voidptr_t
+        join = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.IntType(32), [ir.IntType(64), vp]),
+            "qrl_pthread_join")
+        return builder.call(join, [args[0], ir.Constant(vp, None)])
+
+    return sig, codegen
+
+
+@_jit
+def _run(frame, like, kind):
+    """One call of a target (kind 0 forward, 1 backward) on _parts threads: parts 1, 2, ...
+    on threads of their own, part 0 here, then the joins (a thread that did not start
+    runs its part here instead); after a samples-split backward, the angle gradients."""
+    parts = _parts(frame, like)
+    block = np.zeros((parts + 1, 6), np.int64)
+    for p in range(parts):
+        block[p, 0], block[p, 1], block[p, 2], block[p, 3] = frame, kind, p, parts
+    if parts == 1:
+        _call_worker(block.ctypes.data, like)
+        return block[0, 0]
+    ints, _ = _buffer(frame, False, 0, np.empty(0, np.int32))
+    _, _, n_lead, n_b = _inputs(frame, like)
+    split = kind == 1 and n_lead < parts  # a samples-split backward
+    g2_all = np.zeros((n_lead if split else 0, ints[3], 2, 2, 2, n_b), like.dtype)
+    g4_all = np.zeros((n_lead if split else 0, ints[5], 2, 4, 4, n_b), like.dtype)
+    for p in range(parts + 1):
+        block[p, 4], block[p, 5] = g2_all.ctypes.data, g4_all.ctypes.data
+    block[parts, 0], block[parts, 1] = frame, 2
+    tids = np.zeros(parts, np.int64)
+    started = np.zeros(parts, np.bool_)
+    for p in range(1, parts):
+        started[p] = _spawn(tids.ctypes.data + 8 * p, block.ctypes.data + 48 * p, like) == 0
+    _call_worker(block.ctypes.data, like)
+    for p in range(1, parts):
+        if started[p]:
+            _join(tids[p])
+        else:
+            _call_worker(block.ctypes.data + 48 * p, like)
+    if split:
+        _call_worker(block.ctypes.data + 48 * parts, like)
+    return tids[0] + block[0, 0] + g2_all.size + g4_all.size  # all alive through the joins
+
+
+def worker_f32(arg):
+    """A thread's entry (pthread's void *(*)(void *)): the part its block names."""
+    _part(_words(_addr(arg), 6), np.empty(0, np.float32))
+    return _ptr(0)
+
+
+def worker_f64(arg):
+    _part(_words(_addr(arg), 6), np.empty(0, np.float64))
+    return _ptr(0)
 
 
 _SIG = types.voidptr(types.voidptr)
@@ -559,7 +770,7 @@ def forward_f32(frame):
     if fault:
         return _ptr(_refuse(addr, fault, got, want))
     if not _answer_metadata(addr):
-        forward_frame(addr, np.empty(0, np.float32))
+        _run(addr, np.empty(0, np.float32), 0)
     return _ptr(0)
 
 
@@ -569,7 +780,7 @@ def forward_f64(frame):
     if fault:
         return _ptr(_refuse(addr, fault, got, want))
     if not _answer_metadata(addr):
-        forward_frame(addr, np.empty(0, np.float64))
+        _run(addr, np.empty(0, np.float64), 0)
     return _ptr(0)
 
 
@@ -579,7 +790,7 @@ def backward_f32(frame):
     if fault:
         return _ptr(_refuse(addr, fault, got, want))
     if not _answer_metadata(addr):
-        backward_frame(addr, np.empty(0, np.float32))
+        _run(addr, np.empty(0, np.float32), 1)
     return _ptr(0)
 
 
@@ -589,7 +800,7 @@ def backward_f64(frame):
     if fault:
         return _ptr(_refuse(addr, fault, got, want))
     if not _answer_metadata(addr):
-        backward_frame(addr, np.empty(0, np.float64))
+        _run(addr, np.empty(0, np.float64), 1)
     return _ptr(0)
 
 
@@ -640,14 +851,61 @@ _CHECKED: list[str] = []
 
 def handler(kind: str, real) -> tuple[str, int]:
     """The target name and C address of one handler, compiled (or loaded from numba's
-    cache) on first use, after `check_ffi`: the first compile of a dtype's pair takes
-    minutes on a small CPU, later processes load it in seconds."""
+    cache) on first use, after `check_ffi` and after the symbols its threads need: the
+    first compile of a dtype's pair takes minutes on a small CPU, later processes load it
+    in seconds."""
     key = (kind, np.dtype(real))
     if key not in _COMPILED:
         check_ffi()
+        register_thread_symbols(real)
         _COMPILED[key] = _compile(_HANDLERS[key])
     fn = _HANDLERS[key]
     return f"qrl_host_{fn.__name__}", _COMPILED[key].address
+
+
+_WORKERS = {np.dtype(np.float32): worker_f32, np.dtype(np.float64): worker_f64}
+_SYMBOLS: dict = {}  # name -> the compiled object its address belongs to (kept alive)
+
+
+def _no_pthread_create(tid, attr, fn, arg):
+    return 1  # "did not start": the calling thread runs the part itself
+
+
+def _no_pthread_join(tid, ret):
+    return 0
+
+
+def register_thread_symbols(real) -> None:
+    """Add to the process the symbols the handlers' threads call: qrl_pthread_create and
+    qrl_pthread_join (the C library's, or stand-ins that start nothing where it has none:
+    every part then runs on the calling thread) and this dtype's worker (a cfunc, cached
+    like the handlers). Once per process and name, before a handler is compiled or loaded:
+    its code refers to them by name."""
+    import ctypes
+
+    from llvmlite import binding
+
+    if "qrl_pthread_create" not in _SYMBOLS:
+        try:
+            libc = ctypes.CDLL(None)
+            found = {name: ctypes.cast(getattr(libc, name), ctypes.c_void_p).value
+                     for name in ("pthread_create", "pthread_join")}
+        except (AttributeError, OSError):
+            found = {}
+        stand_ins = {"pthread_create": nb.cfunc(types.int32(types.voidptr, types.voidptr,
+                                                            types.voidptr, types.voidptr))(
+                         _no_pthread_create),
+                     "pthread_join": nb.cfunc(types.int32(types.int64, types.voidptr))(
+                         _no_pthread_join)}
+        for name, stand_in in stand_ins.items():
+            address = found.get(name) or stand_in.address
+            binding.add_symbol(f"qrl_{name}", address)
+            _SYMBOLS[f"qrl_{name}"] = stand_in
+    name = f"qrl_host_worker_{'f32' if np.dtype(real) == np.float32 else 'f64'}"
+    if name not in _SYMBOLS:
+        worker = _compile(_WORKERS[np.dtype(real)])
+        binding.add_symbol(name, worker.address)
+        _SYMBOLS[name] = worker
 
 
 def check_ffi() -> str:
