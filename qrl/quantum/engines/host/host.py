@@ -13,7 +13,8 @@ returns d/d(angle) of every gate directly. Its measurements: benchmarks/README.m
 A call large enough to pay for a thread (host_ffi.THREAD_WORK) runs on host_threads()
 threads of its own: vmapped problems split between them, or one problem's samples; every
 sample's numbers, and every sum over samples, are the same as on one thread, bit for bit
-(measured in benchmarks/README.md, "host": 1.5-1.8x at 15 qubits x 32 on 2 cores).
+(benchmarks/README.md, "host": up to 1.5-1.8x at 15 qubits x 32 on this machine's two
+cores, nothing when its second core is taken).
 
 CPU only. It holds, per sample, the final state for the backward pass (2 x 2^n reals) and
 the gates' cos/sin; the sweep holds two states per sample plus each op's matrices for the
