@@ -345,9 +345,12 @@ def test_a_slow_first_compile_says_what_it_does_once(monkeypatch, capsys):
     assert capsys.readouterr().err == ""
 
 
-@pytest.mark.parametrize("lead,batch,threads", [((), 33, 2), ((), 33, 3), ((3,), 16, 2),
-                                                ((2,), 40, 4)])
-def test_threads_give_one_threads_bits(lead, batch, threads):
+@pytest.mark.parametrize("lead,batch,threads,dtype", [
+    ((), 33, 3, jnp.complex64), ((3,), 16, 2, jnp.complex64), ((), 33, 2, jnp.complex128),
+    *(pytest.param(*c, marks=pytest.mark.slow) for c in [  # CI time
+        ((), 33, 2, jnp.complex64), ((2,), 40, 4, jnp.complex64),
+        ((3,), 16, 2, jnp.complex128)])])
+def test_threads_give_one_threads_bits(lead, batch, threads, dtype):
     """A call split over threads (one problem: its samples in shares, 33 = 17 + 16 or
     11 x 3; vmapped problems: every other problem) gives one thread's readouts and
     gradients bit for bit (one thread's are checked against Cirq and jax.grad above)."""
@@ -356,22 +359,23 @@ def test_threads_give_one_threads_bits(lead, batch, threads):
 
     circuit = build_circuit("paper", 9, 4)
     assert 2**9 * batch * int(np.prod(lead)) >= host_ffi.THREAD_WORK  # it does split
-    rng = np.random.default_rng(batch)
-    inputs = jnp.asarray(rng.uniform(-np.pi, np.pi, (*lead, batch, circuit.n_inputs)),
-                         jnp.float32)
-    weights = jnp.asarray(rng.uniform(0, 2 * np.pi, (*lead, circuit.n_weights)), jnp.float32)
-    ct = jnp.asarray(rng.normal(size=(*lead, batch, circuit.n_readouts)), jnp.float32)
+    with jax.enable_x64(dtype == jnp.complex128):  # float64 arrays for its handler
+        rng = np.random.default_rng(batch)
+        real = jnp.zeros((), dtype).real.dtype
+        inputs = jnp.asarray(rng.uniform(-np.pi, np.pi, (*lead, batch, circuit.n_inputs)), real)
+        weights = jnp.asarray(rng.uniform(0, 2 * np.pi, (*lead, circuit.n_weights)), real)
+        ct = jnp.asarray(rng.normal(size=(*lead, batch, circuit.n_readouts)), real)
 
-    def run(n_threads):
-        f = host_readouts(circuit, jnp.complex64, threads=n_threads)
-        for _ in lead:
-            f = jax.vmap(f)
-        out, vjp = jax.vjp(f, inputs, weights)
-        return [np.asarray(a) for a in (out, *vjp(ct))]
+        def run(n_threads):
+            f = host_readouts(circuit, dtype, threads=n_threads)
+            for _ in lead:
+                f = jax.vmap(f)
+            out, vjp = jax.vjp(f, inputs, weights)
+            return [np.asarray(a) for a in (out, *vjp(ct))]
 
-    for one, split in zip(run(1), run(threads), strict=True):
-        np.testing.assert_array_equal(split, one)
-    assert np.abs(run(1)[2]).max() > 1e-2  # the weights' gradients are not vacuous
+        for one, split in zip(run(1), run(threads), strict=True):
+            np.testing.assert_array_equal(split, one)
+        assert np.abs(run(1)[2]).max() > 1e-2  # the weights' gradients are not vacuous
 
 
 def test_a_bad_thread_count_is_one_clear_error(monkeypatch):
