@@ -10,26 +10,15 @@ thread count, and whether every thread count gave the first one's numbers bit fo
 from __future__ import annotations
 
 import json
-import statistics
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from benchmarks._help import parser
+from benchmarks.simulator import median_time
 from qrl.quantum import build_circuit
 from qrl.quantum.engines.host.host import host_readouts
-
-
-def _timed(fn, args, repeats: int) -> float:
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
 
 
 def case(n_qubits: int, batch: int, problems: int, threads: list[int], repeats: int) -> dict:
@@ -41,7 +30,7 @@ def case(n_qubits: int, batch: int, problems: int, threads: list[int], repeats: 
     w = jnp.asarray(rng.uniform(0, 2 * np.pi, (problems, circuit.n_weights)), jnp.float32)
     ct = jnp.asarray(rng.normal(size=(problems, batch, circuit.n_readouts)), jnp.float32)
     row = {"qubits": n_qubits, "batch": batch, "problems": problems, "fwd_ms": {},
-           "grad_ms": {}}
+           "grad_ms": {}, "bits_same": True}
     first = None
     for t in threads:
         f = jax.vmap(host_readouts(circuit, jnp.complex64, threads=t))
@@ -49,10 +38,9 @@ def case(n_qubits: int, batch: int, problems: int, threads: list[int], repeats: 
         grad = jax.jit(lambda a, b, c, f=f: jax.vjp(f, a, b)[1](c))
         got = [np.asarray(v) for v in (fwd(x, w), *grad(x, w, ct))]
         first = first or got
-        row.setdefault("bits_same", True)
         row["bits_same"] &= all(np.array_equal(a, b) for a, b in zip(first, got, strict=True))
-        row["fwd_ms"][str(t)] = round(_timed(fwd, (x, w), repeats) * 1e3, 2)
-        row["grad_ms"][str(t)] = round(_timed(grad, (x, w, ct), repeats) * 1e3, 2)
+        row["fwd_ms"][str(t)] = round(median_time(fwd, (x, w), repeats) * 1e3, 2)
+        row["grad_ms"][str(t)] = round(median_time(grad, (x, w, ct), repeats) * 1e3, 2)
     return row
 
 
