@@ -508,40 +508,82 @@ def _angle_grads(u2, u4, trig, trig_l, g2, g4):
 
 
 @_jit
+def _forward_samples(like, plan, trig, th, psi_all, r, ell, lo, hi):
+    """Problem ell's forward on its samples lo:hi, its readouts into r [L, B, R] and its
+    final states into psi_all [L, 2, 2^n, B] (a sample's numbers do not depend on which
+    others run with it)."""
+    n, program, perms, inverses, u2, u4, signs = plan
+    out = np.empty((signs.shape[1], hi - lo), like.dtype)
+    psi = np.empty((2, 1 << n, hi - lo), like.dtype)
+    tables = _tables(u2, u4, np.ascontiguousarray(trig[ell][:, :, lo:hi]),
+                     _problem_trig(th[ell], trig.shape[2]), like)
+    hk.forward(program, n, perms, inverses, tables, signs, psi, out)
+    psi_all[ell][:, :, lo:hi] = psi
+    for b in range(hi - lo):
+        for k in range(out.shape[0]):
+            r[ell, lo + b, k] = out[k, b]
+
+
+@_jit
 def _forward_part(frame, like, part, parts):
     """Part `part` of `parts` of the forward target's body (see the module docstring): with
     at least as many problems as parts, every parts-th problem whole; else every problem's
     part-th share of the samples. Each part writes only its own problems' or samples'
-    results, and a sample's numbers do not depend on the split."""
-    n, program, perms, inverses, u2, u4, signs = _plan(frame, like)
+    results."""
+    plan = _plan(frame, like)
     trig, th, n_lead, n_b = _inputs(frame, like)
-    d, n_r = 1 << n, signs.shape[1]
+    d, n_r = 1 << plan[0], plan[6].shape[1]
     readouts, _ = _buffer(frame, True, 0, like)
     r = readouts.reshape(n_lead, n_b, n_r)
     psi_out, _ = _buffer(frame, True, 1, like)
     psi_all = psi_out.reshape(n_lead, 2, d, n_b)
     if n_lead >= parts:
-        out = np.empty((n_r, n_b), like.dtype)
         for ell in range(part, n_lead, parts):
-            tables = _tables(u2, u4, trig[ell], _problem_trig(th[ell], trig.shape[2]), like)
-            hk.forward(program, n, perms, inverses, tables, signs, psi_all[ell], out)
-            for b in range(n_b):
-                for k in range(n_r):
-                    r[ell, b, k] = out[k, b]
+            _forward_samples(like, plan, trig, th, psi_all, r, ell, 0, n_b)
         return
     lo, hi = part * n_b // parts, (part + 1) * n_b // parts
-    if hi <= lo:
-        return
-    out = np.empty((n_r, hi - lo), like.dtype)
-    psi = np.empty((2, d, hi - lo), like.dtype)
-    for ell in range(n_lead):
-        trig_p = np.ascontiguousarray(trig[ell][:, :, lo:hi])
-        tables = _tables(u2, u4, trig_p, _problem_trig(th[ell], trig.shape[2]), like)
-        hk.forward(program, n, perms, inverses, tables, signs, psi, out)
-        psi_all[ell][:, :, lo:hi] = psi
-        for b in range(hi - lo):
-            for k in range(n_r):
-                r[ell, lo + b, k] = out[k, b]
+    if hi > lo:
+        for ell in range(n_lead):
+            _forward_samples(like, plan, trig, th, psi_all, r, ell, lo, hi)
+
+
+@_jit
+def _backward_samples(like, plan, trig, th, psi_all, c, ell, lo, hi):
+    """Problem ell's adjoint sweep on its samples lo:hi (states psi_all [L, 2, 2^n, B],
+    readout cotangents c [L, B, R]): the cotangents of its ops' matrices per sample
+    ([N2, 2, 2, 2, hi - lo], [N4, 2, 4, 4, hi - lo]) and the problem's shared-row trig."""
+    n, program, perms, inverses, u2, u4, signs = plan
+    ct = np.empty((signs.shape[1], hi - lo), like.dtype)
+    for b in range(hi - lo):
+        for k in range(ct.shape[0]):
+            ct[k, b] = c[ell, lo + b, k]
+    trig_l = _problem_trig(th[ell], trig.shape[2])
+    tables = _tables(u2, u4, np.ascontiguousarray(trig[ell][:, :, lo:hi]), trig_l, like)
+    g2 = np.zeros_like(tables[0])
+    g4 = np.zeros_like(tables[1])
+    psi = np.ascontiguousarray(psi_all[ell][:, :, lo:hi])
+    hk.backward(program, n, perms, inverses, tables, signs, psi, ct, g2, g4)
+    return g2, g4, trig_l
+
+
+@_jit
+def _put_angle_grads(plan, trig, ds, dh, ell, g2, g4, trig_l):
+    """Problem ell's angle gradients from its matrices' cotangents over all its samples:
+    the per-sample rows' into ds [L, As, B], the shared rows' into dh [L, Ah]."""
+    dtheta, dth_l = _angle_grads(plan[4], plan[5], trig[ell], trig_l, g2, g4)
+    ds[ell] = dtheta
+    a_s = trig.shape[2]
+    for r in range(dh.shape[1]):
+        dh[ell, r] = dth_l[a_s + r, 0]
+
+
+@_jit
+def _backward_results(frame, like):
+    """The backward target's results as [L, As, B] and [L, Ah]."""
+    trig, th, n_lead, n_b = _inputs(frame, like)
+    out0, _ = _buffer(frame, True, 0, like)
+    out1, _ = _buffer(frame, True, 1, like)
+    return (out0.reshape(n_lead, trig.shape[2], n_b), out1.reshape(n_lead, th.shape[2]))
 
 
 @_jit
@@ -552,51 +594,26 @@ def _backward_part(frame, like, part, parts, g2_at, g4_at):
     [L, N2, 2, 2, 2, B], [L, N4, 2, 4, 4, B]), whose angle gradients the calling thread
     then takes over all samples at once (_angle_grads_all): the same sums, in the same
     order, as one thread."""
-    n, program, perms, inverses, u2, u4, signs = _plan(frame, like)
+    plan = _plan(frame, like)
     trig, th, n_lead, n_b = _inputs(frame, like)
-    d, n_r, a_s = 1 << n, signs.shape[1], trig.shape[2]
+    d, n_r = 1 << plan[0], plan[6].shape[1]
     psi_in, _ = _buffer(frame, False, 4, like)
     psi_all = psi_in.reshape(n_lead, 2, d, n_b)
     ct_in, _ = _buffer(frame, False, 5, like)
     c = ct_in.reshape(n_lead, n_b, n_r)
     if n_lead >= parts:
-        out0, _ = _buffer(frame, True, 0, like)
-        ds = out0.reshape(n_lead, a_s, n_b)
-        out1, _ = _buffer(frame, True, 1, like)
-        a_h = th.shape[2]
-        dh = out1.reshape(n_lead, a_h)
-        ct = np.empty((n_r, n_b), like.dtype)
+        ds, dh = _backward_results(frame, like)
         for ell in range(part, n_lead, parts):
-            for b in range(n_b):
-                for k in range(n_r):
-                    ct[k, b] = c[ell, b, k]
-            trig_l = _problem_trig(th[ell], a_s)
-            tables = _tables(u2, u4, trig[ell], trig_l, like)
-            g2 = np.zeros_like(tables[0])
-            g4 = np.zeros_like(tables[1])
-            hk.backward(program, n, perms, inverses, tables, signs, psi_all[ell], ct, g2, g4)
-            dtheta, dth_l = _angle_grads(u2, u4, trig[ell], trig_l, g2, g4)
-            ds[ell] = dtheta
-            for r in range(a_h):
-                dh[ell, r] = dth_l[a_s + r, 0]
+            g2, g4, trig_l = _backward_samples(like, plan, trig, th, psi_all, c, ell, 0, n_b)
+            _put_angle_grads(plan, trig, ds, dh, ell, g2, g4, trig_l)
         return
     lo, hi = part * n_b // parts, (part + 1) * n_b // parts
     if hi <= lo:
         return
-    n2, n4 = u2[0].shape[0], u4[0].shape[0]
-    g2_all = carray(_ptr(g2_at), (n_lead, n2, 2, 2, 2, n_b), like.dtype)
-    g4_all = carray(_ptr(g4_at), (n_lead, n4, 2, 4, 4, n_b), like.dtype)
-    ct = np.empty((n_r, hi - lo), like.dtype)
+    g2_all = carray(_ptr(g2_at), (n_lead, plan[4][0].shape[0], 2, 2, 2, n_b), like.dtype)
+    g4_all = carray(_ptr(g4_at), (n_lead, plan[5][0].shape[0], 2, 4, 4, n_b), like.dtype)
     for ell in range(n_lead):
-        for b in range(hi - lo):
-            for k in range(n_r):
-                ct[k, b] = c[ell, lo + b, k]
-        trig_p = np.ascontiguousarray(trig[ell][:, :, lo:hi])
-        tables = _tables(u2, u4, trig_p, _problem_trig(th[ell], a_s), like)
-        g2 = np.zeros_like(tables[0])
-        g4 = np.zeros_like(tables[1])
-        psi = np.ascontiguousarray(psi_all[ell][:, :, lo:hi])
-        hk.backward(program, n, perms, inverses, tables, signs, psi, ct, g2, g4)
+        g2, g4, _ = _backward_samples(like, plan, trig, th, psi_all, c, ell, lo, hi)
         g2_all[ell][:, :, :, :, lo:hi] = g2
         g4_all[ell][:, :, :, :, lo:hi] = g4
 
@@ -605,19 +622,12 @@ def _backward_part(frame, like, part, parts, g2_at, g4_at):
 def _angle_grads_all(frame, like, g2_all, g4_all):
     """After a samples-split backward: every problem's angle gradients from its matrices'
     cotangents over all samples, into the results (as _backward_part does per problem)."""
-    _, _, _, _, u2, u4, _ = _plan(frame, like)
-    trig, th, n_lead, n_b = _inputs(frame, like)
-    a_s, a_h = trig.shape[2], th.shape[2]
-    out0, _ = _buffer(frame, True, 0, like)
-    ds = out0.reshape(n_lead, a_s, n_b)
-    out1, _ = _buffer(frame, True, 1, like)
-    dh = out1.reshape(n_lead, a_h)
+    plan = _plan(frame, like)
+    trig, th, n_lead, _ = _inputs(frame, like)
+    ds, dh = _backward_results(frame, like)
     for ell in range(n_lead):
-        trig_l = _problem_trig(th[ell], a_s)
-        dtheta, dth_l = _angle_grads(u2, u4, trig[ell], trig_l, g2_all[ell], g4_all[ell])
-        ds[ell] = dtheta
-        for r in range(a_h):
-            dh[ell, r] = dth_l[a_s + r, 0]
+        trig_l = _problem_trig(th[ell], trig.shape[2])
+        _put_angle_grads(plan, trig, ds, dh, ell, g2_all[ell], g4_all[ell], trig_l)
 
 
 # A call is split over threads only from this many amplitudes x samples x problems on
@@ -892,15 +902,15 @@ def register_thread_symbols(real) -> None:
                      for name in ("pthread_create", "pthread_join")}
         except (AttributeError, OSError):
             found = {}
-        stand_ins = {"pthread_create": nb.cfunc(types.int32(types.voidptr, types.voidptr,
-                                                            types.voidptr, types.voidptr))(
-                         _no_pthread_create),
-                     "pthread_join": nb.cfunc(types.int32(types.int64, types.voidptr))(
-                         _no_pthread_join)}
-        for name, stand_in in stand_ins.items():
-            address = found.get(name) or stand_in.address
-            binding.add_symbol(f"qrl_{name}", address)
-            _SYMBOLS[f"qrl_{name}"] = stand_in
+        stand_ins = {"pthread_create": (types.int32(types.voidptr, types.voidptr,
+                                                    types.voidptr, types.voidptr),
+                                        _no_pthread_create),
+                     "pthread_join": (types.int32(types.int64, types.voidptr),
+                                      _no_pthread_join)}
+        for name, (sig, fn) in stand_ins.items():
+            kept = None if found.get(name) else nb.cfunc(sig)(fn)  # compiled only if needed
+            binding.add_symbol(f"qrl_{name}", found.get(name) or kept.address)
+            _SYMBOLS[f"qrl_{name}"] = kept
     name = f"qrl_host_worker_{'f32' if np.dtype(real) == np.float32 else 'f64'}"
     if name not in _SYMBOLS:
         worker = _compile(_WORKERS[np.dtype(real)])
