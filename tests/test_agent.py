@@ -156,6 +156,7 @@ def test_frame_stacks_at_episode_boundaries_match_what_the_env_returned():
     env = AtariPyEnv("breakout", E, seed=3, noop_max=0, max_episode_frames=120)  # 30 steps
     buf = make_buffer(4_000, 256, E, (84, 84, 4), jnp.uint8)
     state, seen, rng = buf.init(), set(), np.random.default_rng(0)
+    add = jax.jit(buf.add)  # as the training loops call it (op by op: seconds per call)
     obs, first = env.reset(), np.ones(E, bool)
     for _ in range(steps):
         a = rng.integers(0, env.n_actions, E)
@@ -165,7 +166,7 @@ def test_frame_stacks_at_episode_boundaries_match_what_the_env_returned():
         batch = Transition(jnp.asarray(obs), jnp.asarray(a, jnp.int32), jnp.asarray(ts.reward),
                            jnp.asarray(ts.obs), jnp.asarray(ts.terminated),
                            jnp.asarray(ts.truncated))
-        state = buf.add(state, batch, jnp.asarray(first), jnp.asarray(ts.info["valid"]))
+        state = add(state, batch, jnp.asarray(first), jnp.asarray(ts.info["valid"]))
         obs, first = ts.obs, ts.info["first"]
     env.close()
     assert int(first.sum()) >= 0 and steps // 30 >= 4  # several episodes per stream

@@ -90,6 +90,7 @@ def test_updates_are_counted_once_and_fps_is_set_from_the_first_record(full_run)
     assert shared > 0  # some episodes ended together: the case counted twice before
 
 
+@pytest.mark.slow  # an end-to-end run: make test-slow (CI time)
 def test_restarts_without_a_checkpoint_start_the_records_afresh(full_run, tmp_path):
     """kill -9 before the first checkpoint, then --resume: the records start again (not
     appended after the old ones); a fresh run into a folder holding old metrics but no
@@ -197,6 +198,7 @@ def test_the_nan_stop_keeps_no_ruined_checkpoint(tmp_path, capsys):
     assert _param_norm(state) < 1e3
 
 
+@pytest.mark.slow  # an end-to-end run: make test-slow (CI time)
 def test_a_nan_stop_before_any_checkpoint_says_so(tmp_path):
     agent = dataclasses.replace(AGENT, learning_rate=1e30, learning_starts=20)
     cfg = config(agent=agent, checkpoint_every_chunks=1000, eval_every_frames=0)

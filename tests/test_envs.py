@@ -116,7 +116,8 @@ INFO_KEYS = ("first", "valid", "episode_done", "episode_return", "episode_length
              "episode_frame_number", "raw_reward")
 
 
-@pytest.mark.parametrize("game", [pytest.param("pong", marks=pytest.mark.slow), "breakout"])
+@pytest.mark.slow  # an end-to-end run: make test-slow (CI time)
+@pytest.mark.parametrize("game", ["pong", "breakout"])
 def test_python_atari_env_matches_the_vector_env(game):
     """Same seeds, no-op starts off: rewards, flags and returns equal; frames equal up to the
     resize's rounding (one grey level at a few pixels), except the last frame of a truncated
@@ -143,6 +144,7 @@ def test_python_atari_env_matches_the_vector_env(game):
         assert done >= 1  # the comparison crossed a game's end (truncation at 500 steps)
 
 
+@pytest.mark.slow  # an end-to-end run: make test-slow (CI time)
 def test_python_atari_state_round_trip_continues_exactly():
     import json
 

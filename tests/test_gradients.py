@@ -154,7 +154,8 @@ def test_backprop_memory_grows_a_state_per_layer():
     assert (deep - shallow) / 60 > STATE_BYTES  # the reference stores states
 
 
-@pytest.mark.parametrize("method", [pytest.param("pairs", marks=pytest.mark.slow), "blocks"])
+@pytest.mark.slow  # make test-slow (CI time); test_host_engine's mixed layers stay fast
+@pytest.mark.parametrize("method", ["pairs", "blocks"])
 def test_mixed_constant_and_repeated_input_layers(method):
     """Layers reading inputs and weights together, constant-only layers, repeated input
     layers: the batched adjoint (shared weight layers) agrees with backprop."""

@@ -127,6 +127,7 @@ def test_cli_values_become_the_grid():
     assert m.pairs == 2 * m.seeds and m.model.arch == "reupload"
 
 
+@pytest.mark.slow  # an end-to-end run: make test-slow (CI time)
 def test_each_pair_trains_with_the_values_its_record_names():
     """Fast: every (value, seed) pair's first update is checked against hand-computed
     numbers, not the code's own bookkeeping. Adam's first step moves each parameter by

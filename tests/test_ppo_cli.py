@@ -92,6 +92,7 @@ def test_a_ppo_run_writes_its_folder(capsys, tmp_path):
     assert sum(r["updates"] for r in train if r["frames"] <= 256) <= 2 * 8  # 8 rounds a seed
 
 
+@pytest.mark.slow  # an end-to-end run: make test-slow (CI time)
 def test_a_diverging_ppo_run_keeps_no_ruined_checkpoint(tmp_path, capsys):
     """Adam at 1e4, not annealed: the first PPO round (vector step 48) takes the parameters
     from norm ~7 to ~4e5 (finite: no NaN stop). The divergence guard judges PPO's

@@ -128,6 +128,7 @@ def test_corrupt_checkpoint_gives_one_clear_error(tmp_path):
         run(config, tmp_path / "r", resume=True)
 
 
+@pytest.mark.slow  # an end-to-end run: make test-slow (CI time)
 def test_atari_smoke_run(tmp_path):
     from experiments.atari import config_from_args, parser
 
@@ -236,6 +237,7 @@ def test_fresh_run_refuses_an_existing_run_folder(tmp_path):
         run(config, tmp_path / "r")
 
 
+@pytest.mark.slow  # an end-to-end run: make test-slow (CI time)
 def test_gymnasium_cartpole_backend(tmp_path):
     config = cartpole_config(env=EnvConfig("CartPole-v1", "gymnasium"), total_frames=400)
     results = run(config, tmp_path / "gym")
