@@ -578,7 +578,12 @@ def test_answers_that_hold_report_from_summaries(tmp_path, monkeypatch):
     pair = next(line for line in text.splitlines() if line.startswith("| d5d-3e-3 vs "))
     assert "| 1.00 [1.00, 1.00] |" in pair and pair.endswith("| yes |")
     assert "| A |" in pair  # fewer steps to 195 at delta 0.5
-    assert "training mean" in text and "Not yet run." in text  # MinAtar: still not run
+    def minatar(page_text):
+        return page_text.split("<!-- study:minatar -->")[1].split("<!-- /study:minatar -->")[0]
+
+    before = (REPO / "docs" / "results" / "answers-that-hold.md").read_text()
+    assert "training mean" in text
+    assert minatar(text) == minatar(before)  # no MinAtar summary here: its table left as it is
 
 
 # --- the policies study ---------------------------------------------------------------------
