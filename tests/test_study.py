@@ -567,8 +567,9 @@ def test_answers_that_hold_report_from_summaries(tmp_path, monkeypatch):
             arm, [20.0 + k for k in range(4)], reach)))
     page = tmp_path / "page.md"
     page.write_text((REPO / "docs" / "results" / "answers-that-hold.md").read_text())
-    write_report(HOLD, (*fast, *slow), data, page, tmp_path / "figures", {}, None,
-                 deltas=(0.5, 0.9), reps=300)
+    minatar_arms = tuple(a for a in HOLD.arms if a.env == "minatar")  # no summary here
+    write_report(HOLD, (*fast, *slow, *minatar_arms), data, page, tmp_path / "figures", {},
+                 None, deltas=(0.5, 0.9), reps=300)
     text = page.read_text()
     rows = {line.split(" | ")[0]: line for line in text.splitlines() if line.startswith("| D5D")}
     assert rows["| D5D at 3e-3"].startswith("| D5D at 3e-3 | 8 | 8 of 8 | 13k [")
