@@ -243,7 +243,7 @@ def _check_op_arithmetic(hk, psi, m2, m4, n, n_s, q, qa, qb, f32):
             if mat is m4:
                 hk._u4(got, n, qa, qb, m4, dag, np.empty((2, 4, n_s), np.float32))
             else:
-                hk._u4_shared(got, n, qa, qb, m4s, dag)
+                hk._u4_shared(got, n, qa, qb, m4s, dag, np.empty((2, 4, 4), np.float32))
             want = psi.copy()
             for i in range(2**n):
                 if i & sa or i & sb:

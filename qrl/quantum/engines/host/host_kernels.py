@@ -25,6 +25,14 @@ The kernels whose arrays never share memory (the cotangents, the per-sample ops)
 compiled with numba's `noalias` flag (`_jit_noalias`): LLVM then vectorises them without
 runtime overlap checks, which at 32 samples per row cost more than the loop.
 
+The kernels are compiled without numba's reference counting (`_nrt=False`): every row or
+run they touch is a view (`psi[0, j]`, `f[0, o:o + run]`), and numba counts each view's
+references with two atomic operations, which at 4-5 qubits took more than half of a
+CartPole training process's time (perf: NRT_incref / NRT_decref). They allocate nothing:
+the public entry points that need scratch (`forward`, `backward`, `build_u4`, `grad_u2`,
+`grad_u4`) allocate it once per call and hand it to their counting-free cores, and the
+callers own every array a kernel sees.
+
 No fast-math flags, not even FMA contraction: with them numba's in-process compile and
 its cached code rounded differently (measured: the same inputs gave states 1e-7 apart), so
 a run's numbers depended on whether the cache was warm. Plain IEEE arithmetic gives the
@@ -46,7 +54,10 @@ from numba.core.compiler import Compiler
 
 U2, U4, PERM = 0, 1, 2
 
-_jit = nb.njit(cache=True, nogil=True)
+# the entry points that allocate (scratch, once per call) and the kernels, which do not:
+# without reference counting a view costs nothing (see the module docstring)
+_alloc = nb.njit(cache=True, nogil=True)
+_jit = nb.njit(cache=True, nogil=True, _nrt=False)
 
 
 class _NoAliasCompiler(Compiler):
@@ -61,7 +72,7 @@ class _NoAliasCompiler(Compiler):
 # for kernels whose array arguments never share memory (a promise the callers keep): LLVM
 # then vectorises their loops without runtime overlap checks, which at 32 samples per row
 # cost more than the loop (a 2x2 op's cotangent at 10 qubits x 32: 57 -> 32 us, bit for bit)
-_jit_noalias = nb.njit(cache=True, nogil=True, pipeline_class=_NoAliasCompiler)
+_jit_noalias = nb.njit(cache=True, nogil=True, _nrt=False, pipeline_class=_NoAliasCompiler)
 # inlined into the caller at numba IR level: a call passing arrays costs their reference
 # counting (~100 ns here), more than a 4x4 gate's arithmetic
 _inline = nb.njit(cache=True, nogil=True, inline="always")
@@ -210,14 +221,13 @@ def _quad_run(a0, b0, a1, b1, a2, b2, a3, b3, e):
 
 
 @_jit
-def _u4_shared(psi, n, qa, qb, m, dag):
+def _u4_shared(psi, n, qa, qb, m, dag, e):
     """As _u4 for a matrix shared by every sample of psi: m [2, 4, 4] (the entries used:
-    m, or conj(m^T) for the adjoint, as _u4 forms them). The four rows
-    of a group come in contiguous runs of min(2^(n-1-qa), 2^(n-1-qb)) rows x N samples,
-    one loop each."""
+    m, or conj(m^T) for the adjoint, as _u4 forms them, into the scratch e [2, 4, 4]). The
+    four rows of a group come in contiguous runs of min(2^(n-1-qa), 2^(n-1-qb)) rows x N
+    samples, one loop each."""
     sa, sb = 1 << (n - 1 - qa), 1 << (n - 1 - qb)
     d, n_s = psi.shape[1], psi.shape[2]
-    e = np.empty_like(m)
     for r in range(4):
         for c in range(4):
             if dag:
@@ -237,17 +247,26 @@ def _u4_shared(psi, n, qa, qb, m, dag):
 
 
 @_jit
+def _copy_flat(dst, src):
+    """dst <- src, two C-contiguous arrays of one size, element by element (an array
+    assignment would take numba's overlap-checked copy, which needs reference counting)."""
+    a, b = dst.reshape(dst.size), src.reshape(src.size)
+    for k in range(a.shape[0]):
+        a[k] = b[k]
+
+
+@_jit
 def _copy_row(dst, src):
     for k in range(dst.shape[0]):
         dst[k] = src[k]
 
 
 @_jit
-def _permute(x, p, tmp):
+def _permute(x, p, tmp, done):
     """x <- x[p] in place, cycle by cycle: each moved row is copied once (fixed rows, half
-    of a CNOT's, not at all); tmp [N] scratch."""
+    of a CNOT's, not at all); tmp [N] and done [2^n] (bool) scratch."""
     d = x.shape[0]
-    done = np.zeros(d, np.bool_)
+    done[:] = False
     for i in range(d):
         if done[i] or p[i] == i:
             continue
@@ -266,23 +285,25 @@ def _permute(x, p, tmp):
 @_jit
 def _apply(psi, n, op, tables, perms, inverses, dag, scratch):
     """One op of the program on the state psi [2, 2^n, N] (its adjoint if `dag`);
-    tables = (t2, t4, s2, s4, sh2, sh4) (see forward), scratch [2, 4, N]."""
+    tables = (t2, t4, s2, s4, sh2, sh4) (see forward), scratch = (t [2, 4, N], e [2, 4, 4],
+    done [2^n] bool)."""
+    t_s, e, done = scratch
     t2, t4, s2, s4, sh2, sh4 = tables
     kind, qa, qb, t = op[0], op[1], op[2], op[3]
     if kind == U2:
         if sh2[t]:
             _u2_shared(psi, n, qa, s2[t], dag)
         else:
-            _u2(psi, n, qa, t2[t], dag, scratch)
+            _u2(psi, n, qa, t2[t], dag, t_s)
     elif kind == U4:
         if sh4[t]:
-            _u4_shared(psi, n, qa, qb, s4[t], dag)
+            _u4_shared(psi, n, qa, qb, s4[t], dag, e)
         else:
-            _u4(psi, n, qa, qb, t4[t], dag, scratch)
+            _u4(psi, n, qa, qb, t4[t], dag, t_s)
     else:
         p = inverses[t] if dag else perms[t]
-        _permute(psi[0], p, scratch[0, 0])
-        _permute(psi[1], p, scratch[0, 0])
+        _permute(psi[0], p, t_s[0, 0], done)
+        _permute(psi[1], p, t_s[0, 0], done)
 
 
 @_jit_noalias
@@ -347,10 +368,10 @@ def _cotangent(lam, psi, n, op, g2, g4):
 
 
 @_jit
-def _probs_readouts(re, im, signs, out):
-    """out[r, k] = sum_i signs[i, r] |psi_i[k]|^2; re, im [2^n, N], out [R, N]."""
+def _probs_readouts(re, im, signs, out, p):
+    """out[r, k] = sum_i signs[i, r] |psi_i[k]|^2; re, im [2^n, N], out [R, N]; p [N]
+    scratch."""
     out[:] = 0.0
-    p = np.empty(re.shape[1], re.dtype)
     for i in range(re.shape[0]):
         _square_rows(p, re[i], im[i])
         for r in range(signs.shape[1]):
@@ -369,31 +390,52 @@ def _axpy_rows(y, a, x):
         y[k] += a * x[k]
 
 
-@_jit
+@_alloc
+def _scratch(psi):
+    """The kernels' scratch for states like psi [2, 2^n, N]: (t [2, 4, N], e [2, 4, 4],
+    done [2^n]) for _apply and a row [N]."""
+    n_s = psi.shape[2]
+    return ((np.empty((2, 4, n_s), psi.dtype), np.empty((2, 4, 4), psi.dtype),
+             np.empty(psi.shape[1], np.bool_)), np.empty(n_s, psi.dtype))
+
+
+@_alloc
 def forward(program, n, perms, inverses, tables, signs, psi, readouts):
     """Run every sample from |0...0>: final states into psi [2, 2^n, N] and readouts
     [R, N] = sum_i signs[i, r] |psi_i|^2. tables = (t2, t4, s2, s4, sh2, sh4): the ops'
     matrices per sample (t2 [N2, 2, 2, 2, N], t4 [N4, 2, 4, 4, N]) and, for the ops
     flagged in sh2 [N2] / sh4 [N4], the one matrix of all N samples (s2 [N2, 2, 2, 2], s4
     [N4, 2, 4, 4]; the batch is then one problem's samples)."""
-    scratch = np.empty((2, 4, psi.shape[2]), psi.dtype)
+    scratch, row = _scratch(psi)
+    _forward(program, n, perms, inverses, tables, signs, psi, readouts, scratch, row)
+
+
+@_jit
+def _forward(program, n, perms, inverses, tables, signs, psi, readouts, scratch, row):
+    """forward's body, its scratch given (_scratch)."""
     psi[:] = 0.0
     psi[0, 0, :] = 1.0
     for o in range(program.shape[0]):
         _apply(psi, n, program[o], tables, perms, inverses, False, scratch)
-    _probs_readouts(psi[0], psi[1], signs, readouts)
+    _probs_readouts(psi[0], psi[1], signs, readouts, row)
 
 
-@_jit
+@_alloc
 def backward(program, n, perms, inverses, tables, signs, psi_out, ct, g2, g4):
     """The adjoint sweep from the final states psi_out [2, 2^n, N] and the readouts'
     cotangent ct [R, N]; the matrices' cotangents are added into g2, g4 (zeros on entry;
     per sample, shared ops too); tables as in forward."""
-    d, n_s = psi_out.shape[1], psi_out.shape[2]
-    scratch = np.empty((2, 4, n_s), psi_out.dtype)
-    psi = psi_out.copy()
-    lam = np.empty_like(psi)
-    w = np.empty(n_s, psi.dtype)
+    scratch, w = _scratch(psi_out)
+    _backward(program, n, perms, inverses, tables, signs, psi_out.copy(),
+              np.empty_like(psi_out), ct, g2, g4, scratch, w)
+
+
+@_jit
+def _backward(program, n, perms, inverses, tables, signs, psi, lam, ct, g2, g4, scratch,
+              w):
+    """backward's body on psi (the final states, undone in place), lam [2, 2^n, N] and
+    w [N] scratch, and _apply's scratch."""
+    d = psi.shape[1]
     for i in range(d):
         w[:] = 0.0
         for r in range(signs.shape[1]):
@@ -509,15 +551,21 @@ def _gate_grad(dth, w0r, w0i, w1r, w1i, w2r, w2i, w3r, w3i,
         dth[k] += 2.0 * acc
 
 
-@_jit
+@_alloc
 def grad_u2(members, ga, gb, gp, trig, g2, dtheta, ops):
     """d(loss)/d(theta) [A, N] added from the cotangents G [N2, 2, 2, 2, N] of the 2x2 ops in
     `ops` (the sweep's sum of conj(lambda) psi^T; trig as in build_u2). For member j of
     U = G_K ... G_1 with S the gates after it and P those before: 2 Re sum (S^T G P^T) * G_j'
     (JAX's unconjugated cotangent pairing); W = S^T G runs from G down the members."""
     kmax, n_s = members.shape[1], trig.shape[2]
-    pre = np.empty((kmax, 2, 2, 2, n_s), g2.dtype)  # [j, re/im, 2, 2, N]: P_j
-    w = np.empty((2, 2, 2, n_s), g2.dtype)
+    _grad_u2(members, ga, gb, gp, trig, g2, dtheta, ops,
+             np.empty((kmax, 2, 2, 2, n_s), g2.dtype), np.empty((2, 2, 2, n_s), g2.dtype))
+
+
+@_jit
+def _grad_u2(members, ga, gb, gp, trig, g2, dtheta, ops, pre, w):
+    """grad_u2's body; scratch pre [K, 2, 2, 2, N] (P_j per member) and w [2, 2, 2, N]."""
+    kmax = members.shape[1]
     for t in ops:
         m = 0
         for j in range(kmax):
@@ -529,14 +577,14 @@ def grad_u2(members, ga, gb, gp, trig, g2, dtheta, ops):
                 pre[0, 0, 0, 0] = 1.0
                 pre[0, 0, 1, 1] = 1.0
             else:
-                pre[j] = pre[j - 1]
+                _copy_flat(pre[j], pre[j - 1])
                 r = members[t, j - 1]
                 q = pre[j]
                 _gate_left(q[0, 0, 0], q[1, 0, 0], q[0, 0, 1], q[1, 0, 1], q[0, 1, 0],
                            q[1, 1, 0], q[0, 1, 1], q[1, 1, 1], gp[t, j - 1], gb[t, j - 1],
                            trig[0, r], trig[1, r], trig[2, r], trig[3, r], False)
             m += 1
-        w[:] = g2[t]
+        _copy_flat(w, g2[t])
         for j in range(m - 1, -1, -1):
             r = members[t, j]
             q = pre[j]
@@ -585,7 +633,7 @@ def _gate4_left(u, x, cols, vals, t, j, row, b, trig, k, transpose):
             x[1, dst, c] = yi
 
 
-@_jit
+@_alloc
 def build_u4(members, cols, vals, gb, trig, t4, ops):
     """The matrix per sample of each 4x4 op t in `ops`, the product of its member gates
     (member 0 first): members [N4, K] (rows of the angle table, -2 a constant gate, -1
@@ -594,8 +642,13 @@ def build_u4(members, cols, vals, gb, trig, t4, ops):
     as in build_u2; into t4 [N4, 2, 4, 4, N] (op, re/im, row, col, sample). One sample at
     a time: the 4x4 ops are shared by a problem's samples in every built-in architecture
     (built once per problem), where a loop over samples would run 1-3 long."""
-    u = np.empty((2, 4, 4), t4.dtype)
-    x = np.empty_like(u)
+    _build_u4(members, cols, vals, gb, trig, t4, ops, np.empty((2, 4, 4), t4.dtype),
+              np.empty((2, 4, 4), t4.dtype))
+
+
+@_jit
+def _build_u4(members, cols, vals, gb, trig, t4, ops, u, x):
+    """build_u4's body; u, x [2, 4, 4] scratch."""
     for t in ops:
         for k in range(trig.shape[2]):
             u[:] = 0.0
@@ -613,16 +666,22 @@ def build_u4(members, cols, vals, gb, trig, t4, ops):
                         t4[t, ri, r, c, k] = u[ri, r, c]
 
 
-@_jit
+@_alloc
 def grad_u4(members, cols, vals, ga, gb, trig, g4, dtheta, ops):
     """d(loss)/d(theta) [A, N] added from the cotangents G [N4, 2, 4, 4, N] of the 4x4 ops
     in `ops` (as grad_u2: 2 Re sum (S^T G P^T) * G_j', S the gates after member j, P those
     before; constant members have no angle). Arguments as in build_u4, ga the gates'
     angle multipliers."""
     kmax = members.shape[1]
-    pre = np.empty((kmax, 2, 4, 4), g4.dtype)
-    w = np.empty((2, 4, 4), g4.dtype)
-    x = np.empty_like(w)
+    _grad_u4(members, cols, vals, ga, gb, trig, g4, dtheta, ops,
+             np.empty((kmax, 2, 4, 4), g4.dtype), np.empty((2, 4, 4), g4.dtype),
+             np.empty((2, 4, 4), g4.dtype))
+
+
+@_jit
+def _grad_u4(members, cols, vals, ga, gb, trig, g4, dtheta, ops, pre, w, x):
+    """grad_u4's body; scratch pre [K, 2, 4, 4] (P_j per member), w and x [2, 4, 4]."""
+    kmax = members.shape[1]
     for t in ops:
         for k in range(trig.shape[2]):
             m = 0
