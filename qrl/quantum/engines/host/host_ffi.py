@@ -551,28 +551,29 @@ def _forward_part(frame, like, part, parts):
 def _backward_samples(like, plan, trig, th, psi_all, c, ell, lo, hi):
     """Problem ell's adjoint sweep on its samples lo:hi (states psi_all [L, 2, 2^n, B],
     readout cotangents c [L, B, R]): the cotangents of its ops' matrices per sample
-    ([N2, 2, 2, 2, hi - lo], [N4, 2, 4, 4, hi - lo]) and the problem's shared-row trig."""
+    ([N2, 2, 2, 2, hi - lo], [N4, 2, 4, 4, hi - lo])."""
     n, program, perms, inverses, u2, u4, signs = plan
     ct = np.empty((signs.shape[1], hi - lo), like.dtype)
     for b in range(hi - lo):
         for k in range(ct.shape[0]):
             ct[k, b] = c[ell, lo + b, k]
-    trig_l = _problem_trig(th[ell], trig.shape[2])
-    tables = _tables(u2, u4, np.ascontiguousarray(trig[ell][:, :, lo:hi]), trig_l, like)
+    tables = _tables(u2, u4, np.ascontiguousarray(trig[ell][:, :, lo:hi]),
+                     _problem_trig(th[ell], trig.shape[2]), like)
     g2 = np.zeros_like(tables[0])
     g4 = np.zeros_like(tables[1])
     psi = np.ascontiguousarray(psi_all[ell][:, :, lo:hi])
     hk.backward(program, n, perms, inverses, tables, signs, psi, ct, g2, g4)
-    return g2, g4, trig_l
+    return g2, g4
 
 
 @_jit
-def _put_angle_grads(plan, trig, ds, dh, ell, g2, g4, trig_l):
+def _put_angle_grads(plan, trig, th, ds, dh, ell, g2, g4):
     """Problem ell's angle gradients from its matrices' cotangents over all its samples:
     the per-sample rows' into ds [L, As, B], the shared rows' into dh [L, Ah]."""
-    dtheta, dth_l = _angle_grads(plan[4], plan[5], trig[ell], trig_l, g2, g4)
-    ds[ell] = dtheta
     a_s = trig.shape[2]
+    dtheta, dth_l = _angle_grads(plan[4], plan[5], trig[ell], _problem_trig(th[ell], a_s),
+                                 g2, g4)
+    ds[ell] = dtheta
     for r in range(dh.shape[1]):
         dh[ell, r] = dth_l[a_s + r, 0]
 
@@ -604,8 +605,8 @@ def _backward_part(frame, like, part, parts, g2_at, g4_at):
     if n_lead >= parts:
         ds, dh = _backward_results(frame, like)
         for ell in range(part, n_lead, parts):
-            g2, g4, trig_l = _backward_samples(like, plan, trig, th, psi_all, c, ell, 0, n_b)
-            _put_angle_grads(plan, trig, ds, dh, ell, g2, g4, trig_l)
+            g2, g4 = _backward_samples(like, plan, trig, th, psi_all, c, ell, 0, n_b)
+            _put_angle_grads(plan, trig, th, ds, dh, ell, g2, g4)
         return
     lo, hi = part * n_b // parts, (part + 1) * n_b // parts
     if hi <= lo:
@@ -613,7 +614,7 @@ def _backward_part(frame, like, part, parts, g2_at, g4_at):
     g2_all = carray(_ptr(g2_at), (n_lead, plan[4][0].shape[0], 2, 2, 2, n_b), like.dtype)
     g4_all = carray(_ptr(g4_at), (n_lead, plan[5][0].shape[0], 2, 4, 4, n_b), like.dtype)
     for ell in range(n_lead):
-        g2, g4, _ = _backward_samples(like, plan, trig, th, psi_all, c, ell, lo, hi)
+        g2, g4 = _backward_samples(like, plan, trig, th, psi_all, c, ell, lo, hi)
         g2_all[ell][:, :, :, :, lo:hi] = g2
         g4_all[ell][:, :, :, :, lo:hi] = g4
 
@@ -626,8 +627,7 @@ def _angle_grads_all(frame, like, g2_all, g4_all):
     trig, th, n_lead, _ = _inputs(frame, like)
     ds, dh = _backward_results(frame, like)
     for ell in range(n_lead):
-        trig_l = _problem_trig(th[ell], trig.shape[2])
-        _put_angle_grads(plan, trig, ds, dh, ell, g2_all[ell], g4_all[ell], trig_l)
+        _put_angle_grads(plan, trig, th, ds, dh, ell, g2_all[ell], g4_all[ell])
 
 
 # A call is split over threads only from this many amplitudes x samples x problems on
