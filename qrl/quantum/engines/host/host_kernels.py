@@ -73,8 +73,8 @@ class _NoAliasCompiler(Compiler):
 # then vectorises their loops without runtime overlap checks, which at 32 samples per row
 # cost more than the loop (a 2x2 op's cotangent at 10 qubits x 32: 57 -> 32 us, bit for bit)
 _jit_noalias = nb.njit(cache=True, nogil=True, _nrt=False, pipeline_class=_NoAliasCompiler)
-# inlined into the caller at numba IR level: a call passing arrays costs their reference
-# counting (~100 ns here), more than a 4x4 gate's arithmetic
+# inlined into the caller at numba IR level: a call passing arrays cost their reference
+# counting (~100 ns here, before the kernels dropped it), more than a 4x4 gate's arithmetic
 _inline = nb.njit(cache=True, nogil=True, inline="always")
 
 
@@ -256,12 +256,6 @@ def _copy_flat(dst, src):
 
 
 @_jit
-def _copy_row(dst, src):
-    for k in range(dst.shape[0]):
-        dst[k] = src[k]
-
-
-@_jit
 def _permute(x, p, tmp, done):
     """x <- x[p] in place, cycle by cycle: each moved row is copied once (fixed rows, half
     of a CNOT's, not at all); tmp [N] and done [2^n] (bool) scratch."""
@@ -270,15 +264,15 @@ def _permute(x, p, tmp, done):
     for i in range(d):
         if done[i] or p[i] == i:
             continue
-        _copy_row(tmp, x[i])
+        _copy_flat(tmp, x[i])
         j = i
         while True:
             done[j] = True
             k = p[j]
             if k == i:
-                _copy_row(x[j], tmp)
+                _copy_flat(x[j], tmp)
                 break
-            _copy_row(x[j], x[k])
+            _copy_flat(x[j], x[k])
             j = k
 
 
