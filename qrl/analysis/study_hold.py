@@ -172,6 +172,67 @@ def minatar_table(runs: Sequence[ArmRun | tuple[Arm, str]], reps: int = REPS) ->
     return "\n".join(lines)
 
 
+def _short(label: str) -> str:
+    """An arm's label without its parenthesis, which a Q-function reference keeps as such."""
+    head, _, note = label.partition(" (")
+    return f"{head}, as a Q-function" if note.startswith("Q-function") else head
+
+
+def minatar_panels(runs: Sequence[ArmRun | tuple[Arm, str]], reps: int = REPS
+                   ) -> dict[str, list[tuple[str, str, float, float, float]]]:
+    """Per MinAtar game with a summary, in MINATAR_GAMES order: one row (name "arm @ lr",
+    arm label, IQM, its 95% interval's low and high) per arm and rate, from the per-seed
+    100-episode means (the minatar table's numbers)."""
+    done = [r for r in runs if isinstance(r, ArmRun)]
+    scores = {f"{r.arm.name} @ {lr}": s[:, None] for r in done for lr, s in r.scores.items()}
+    point, ci = interval_estimates(scores, reps) if scores else ({}, {})
+    panels: dict[str, list[tuple[str, str, float, float, float]]] = {}
+    for game in MINATAR_GAMES:
+        for r in (r for r in done if r.arm.game == game):
+            for lr in r.scores:
+                key = f"{r.arm.name} @ {lr}"
+                panels.setdefault(game, []).append(
+                    (f"{_short(r.arm.label)} @ {lr}", r.arm.label,
+                     float(point[key][0]), float(ci[key][0][0]), float(ci[key][1][0])))
+    return panels
+
+
+def minatar_figure(runs: Sequence[ArmRun | tuple[Arm, str]], path: Path,
+                   reps: int = REPS) -> bool:
+    """One panel per MinAtar game with a summary (minatar_panels): each arm and rate's IQM
+    with its 95% interval. False, and no file, when no MinAtar arm has a summary."""
+    panels = minatar_panels(runs, reps)
+    if not panels:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = sorted({row[1] for rows in panels.values() for row in rows})
+    colours = {lab: f"C{i}" for i, lab in enumerate(labels)}
+    most = max(len(rows) for rows in panels.values())
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 0.45 * most + 1.2),
+                             squeeze=False)
+    first: list[str] = []
+    for ax, (game, rows) in zip(axes[0], panels.items(), strict=True):
+        for y, (_, label, p, lo, hi) in enumerate(rows):
+            ax.errorbar(p, y, xerr=[[p - lo], [hi - p]], fmt="o", capsize=3,
+                        color=colours[label])
+        names = [row[0] for row in rows]
+        # a panel whose rows are the first panel's shows no names of its own
+        ax.set_yticks(range(len(names)), names if names != first else [], fontsize=7)
+        first = first or names
+        ax.invert_yaxis()
+        ax.set_title(game)
+        ax.set_xlabel("IQM of the final 100-episode mean")
+        ax.grid(axis="x", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return True
+
+
 def hold_report(study: Study, runs: Sequence[ArmRun | tuple[Arm, str]], text: str,
                 figures: Path, machine: Mapping[str, Any] | None, deltas: Sequence[float],
                 reps: int = REPS) -> tuple[str, list[Path]]:
@@ -203,6 +264,9 @@ def hold_report(study: Study, runs: Sequence[ArmRun | tuple[Arm, str]], text: st
     if any(isinstance(r, ArmRun) for r in mini):
         minis = [r for r in mini if isinstance(r, ArmRun)]
         text = rewrite(text, "minatar", header(minis, machine, reps) + minatar_table(mini, reps))
+        out4 = figures / f"{study.name}-minatar.png"
+        if minatar_figure(mini, out4, reps):
+            written.append(out4)
     elif mini:
         print("note: no MinAtar summary: its table is left as it is", file=sys.stderr)
     return text, written

@@ -23,6 +23,7 @@ from qrl.analysis.study_hold import (
     SCORE,
     complexity_table,
     final_table,
+    minatar_figure,
     minatar_table,
     pairs_table,
 )
@@ -65,7 +66,7 @@ def policies_report(study: Study, runs: Sequence[Run], refs: Sequence[Run], text
                     figures: Path, machine: Mapping[str, Any] | None,
                     deltas: Sequence[float], reps: int = REPS) -> tuple[str, list[Path]]:
     """The policies tables (a block with no summarised PPO arm is left as it is) and the
-    CartPole curves figure; the page's new text and the figures written."""
+    CartPole curves and MinAtar figures; the page's new text and the figures written."""
     written: list[Path] = []
     rows = in_pair_order(study, runs, refs)
     cart = [r for r in rows if _head(r).env == "cartpole"]
@@ -91,6 +92,9 @@ def policies_report(study: Study, runs: Sequence[Run], refs: Sequence[Run], text
         done = [r for r in mini if isinstance(r, ArmRun)]
         text = rewrite(text, "policy-minatar", header(done, machine, reps)
                        + minatar_table(mini, reps))
+        out = figures / f"{study.name}-minatar.png"
+        if minatar_figure(mini, out, reps):
+            written.append(out)
     elif mini:
         print("note: no MinAtar PPO summary: its table is left as it is", file=sys.stderr)
     return text, written
