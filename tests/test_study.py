@@ -588,26 +588,27 @@ def test_answers_that_hold_report_from_summaries(tmp_path, monkeypatch):
     assert not (tmp_path / "figures" / "answers-that-hold-minatar.png").exists()
 
 
-def test_the_minatar_figure_plots_each_arm_and_rate_iqm_per_summarised_game(tmp_path):
+def test_the_minatar_panels_hold_each_arm_and_rate_iqm_per_summarised_game(tmp_path):
     """Breakout's C5D has per-seed means 1, 2, 3, 4, 10 at 1e-3 (IQM by hand: the middle
     three, 3.0; the mean is 4) and 10 x 5 at 3e-3 (10.0, an interval of width 0); Freeway's
-    arm has no summary, so no Freeway panel; with no summary at all, no figure."""
-    from qrl.analysis.study_hold import minatar_figure, minatar_panels
+    arm has no summary, so no Freeway panel; with no summary at all, no panel."""
+    from qrl.analysis.study_hold import minatar_estimates, minatar_figure, minatar_panels
 
     hybrid = next(a for a in HOLD.arms if a.env == "minatar" and a.game == "breakout"
                   and a.key == "mn-breakout-reupload")
     freeway = next(a for a in HOLD.arms if a.env == "minatar" and a.game == "freeway")
     run = ArmRun(hybrid, {"1e-3": np.array([1.0, 2, 3, 4, 10]), "3e-3": np.full(5, 10.0)},
                  {"1e-3": [None] * 5, "3e-3": [None] * 5}, None, 10.0, "abc1234", 1000)
-    panels = minatar_panels([run, (freeway, "not run")], reps=300)
+    runs = [run, (freeway, "not run")]
+    panels = minatar_panels(runs, minatar_estimates(runs, reps=300))
     assert list(panels) == ["breakout"]
     (n1, _, p1, lo1, hi1), (n3, _, p3, lo3, hi3) = panels["breakout"]
     assert n1.endswith("@ 1e-3") and n3.endswith("@ 3e-3")
     assert p1 == pytest.approx(3.0) and lo1 < 3.0 < hi1
     assert (p3, lo3, hi3) == pytest.approx((10.0, 10.0, 10.0))
-    assert minatar_figure([run], tmp_path / "m.png", reps=300) and (tmp_path / "m.png").is_file()
-    assert not minatar_figure([(freeway, "not run")], tmp_path / "none.png", reps=300)
-    assert not (tmp_path / "none.png").exists()
+    minatar_figure(panels, tmp_path / "m.png")
+    assert (tmp_path / "m.png").is_file()
+    assert minatar_panels(runs[1:], minatar_estimates(runs[1:], reps=300)) == {}
 
 
 # --- the policies study ---------------------------------------------------------------------

@@ -148,12 +148,20 @@ def pairs_table(runs: Sequence[ArmRun], deltas: Sequence[float], reps: int = REP
     return "\n".join(lines)
 
 
-def minatar_table(runs: Sequence[ArmRun | tuple[Arm, str]], reps: int = REPS) -> str:
-    """Per MinAtar game, arm and rate: the per-seed 100-episode means, their mean and IQM
-    with its interval (Markdown)."""
+def minatar_estimates(runs: Sequence[ArmRun | tuple[Arm, str]], reps: int = REPS
+                      ) -> tuple[dict, dict]:
+    """rliable's IQM and mean with their intervals per summarised MinAtar arm and rate, keyed
+    "arm name @ lr" (what minatar_table and minatar_panels show)."""
     done = [r for r in runs if isinstance(r, ArmRun)]
     scores = {f"{r.arm.name} @ {lr}": s[:, None] for r in done for lr, s in r.scores.items()}
-    point, ci = interval_estimates(scores, reps) if scores else ({}, {})
+    return interval_estimates(scores, reps) if scores else ({}, {})
+
+
+def minatar_table(runs: Sequence[ArmRun | tuple[Arm, str]], estimates: tuple[dict, dict]
+                  ) -> str:
+    """Per MinAtar game, arm and rate: the per-seed 100-episode means, their mean and IQM
+    with its interval (minatar_estimates) (Markdown)."""
+    point, ci = estimates
     lines = ["| game | arm | lr | 100-episode mean, per seed | mean | IQM [95% CI] |",
              "|---|---|---|---|---:|---|"]
     for game in MINATAR_GAMES:
@@ -178,17 +186,14 @@ def _short(label: str) -> str:
     return f"{head}, as a Q-function" if note.startswith("Q-function") else head
 
 
-def minatar_panels(runs: Sequence[ArmRun | tuple[Arm, str]], reps: int = REPS
+def minatar_panels(runs: Sequence[ArmRun | tuple[Arm, str]], estimates: tuple[dict, dict]
                    ) -> dict[str, list[tuple[str, str, float, float, float]]]:
     """Per MinAtar game with a summary, in MINATAR_GAMES order: one row (name "arm @ lr",
-    arm label, IQM, its 95% interval's low and high) per arm and rate, from the per-seed
-    100-episode means (the minatar table's numbers)."""
-    done = [r for r in runs if isinstance(r, ArmRun)]
-    scores = {f"{r.arm.name} @ {lr}": s[:, None] for r in done for lr, s in r.scores.items()}
-    point, ci = interval_estimates(scores, reps) if scores else ({}, {})
+    arm label, IQM, its 95% interval's low and high) per arm and rate (minatar_estimates)."""
+    point, ci = estimates
     panels: dict[str, list[tuple[str, str, float, float, float]]] = {}
     for game in MINATAR_GAMES:
-        for r in (r for r in done if r.arm.game == game):
+        for r in (r for r in runs if isinstance(r, ArmRun) and r.arm.game == game):
             for lr in r.scores:
                 key = f"{r.arm.name} @ {lr}"
                 panels.setdefault(game, []).append(
@@ -197,13 +202,10 @@ def minatar_panels(runs: Sequence[ArmRun | tuple[Arm, str]], reps: int = REPS
     return panels
 
 
-def minatar_figure(runs: Sequence[ArmRun | tuple[Arm, str]], path: Path,
-                   reps: int = REPS) -> bool:
-    """One panel per MinAtar game with a summary (minatar_panels): each arm and rate's IQM
-    with its 95% interval. False, and no file, when no MinAtar arm has a summary."""
-    panels = minatar_panels(runs, reps)
-    if not panels:
-        return False
+def minatar_figure(panels: Mapping[str, Sequence[tuple[str, str, float, float, float]]],
+                   path: Path) -> None:
+    """One panel per game of minatar_panels (at least one): each arm and rate's IQM with its
+    95% interval."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -230,7 +232,6 @@ def minatar_figure(runs: Sequence[ArmRun | tuple[Arm, str]], path: Path,
     fig.tight_layout()
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
-    return True
 
 
 def hold_report(study: Study, runs: Sequence[ArmRun | tuple[Arm, str]], text: str,
@@ -263,10 +264,12 @@ def hold_report(study: Study, runs: Sequence[ArmRun | tuple[Arm, str]], text: st
         print("note: no CartPole summary: its tables are left as they are", file=sys.stderr)
     if any(isinstance(r, ArmRun) for r in mini):
         minis = [r for r in mini if isinstance(r, ArmRun)]
-        text = rewrite(text, "minatar", header(minis, machine, reps) + minatar_table(mini, reps))
+        estimates = minatar_estimates(mini, reps)
+        text = rewrite(text, "minatar", header(minis, machine, reps)
+                       + minatar_table(mini, estimates))
         out4 = figures / f"{study.name}-minatar.png"
-        if minatar_figure(mini, out4, reps):
-            written.append(out4)
+        minatar_figure(minatar_panels(mini, estimates), out4)
+        written.append(out4)
     elif mini:
         print("note: no MinAtar summary: its table is left as it is", file=sys.stderr)
     return text, written

@@ -23,7 +23,9 @@ from qrl.analysis.study_hold import (
     SCORE,
     complexity_table,
     final_table,
+    minatar_estimates,
     minatar_figure,
+    minatar_panels,
     minatar_table,
     pairs_table,
 )
@@ -90,11 +92,12 @@ def policies_report(study: Study, runs: Sequence[Run], refs: Sequence[Run], text
               file=sys.stderr)
     if any(isinstance(r, ArmRun) and r.arm.name in mine for r in mini):
         done = [r for r in mini if isinstance(r, ArmRun)]
+        estimates = minatar_estimates(mini, reps)
         text = rewrite(text, "policy-minatar", header(done, machine, reps)
-                       + minatar_table(mini, reps))
+                       + minatar_table(mini, estimates))
         out = figures / f"{study.name}-minatar.png"
-        if minatar_figure(mini, out, reps):
-            written.append(out)
+        minatar_figure(minatar_panels(mini, estimates), out)
+        written.append(out)
     elif mini:
         print("note: no MinAtar PPO summary: its table is left as it is", file=sys.stderr)
     return text, written
